@@ -1,0 +1,1 @@
+"""Offline analysis of the flight configuration (paper Section III: near-hover stability)."""

@@ -1,0 +1,69 @@
+"""`groundstation` command line: argument parsing only."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+
+from groundstation import config
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="TOML file overriding config/default.toml")
+    p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                   help="override one config key (repeatable), e.g. --set admittance.mass_kg=[0.3,0.3,0.3]")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="groundstation", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("daemon", help="headless offboard daemon for a PX4 vehicle (SITL or real)")
+    _common(d)
+    d.add_argument("--vehicle", metavar="URL", help="MAVLink URL (default from [link] url: udpin:0.0.0.0:14540)")
+    d.add_argument("--mocap", metavar="KIND[:ADDR]", help="pose source, e.g. sim:0.0.0.0:15010")
+    d.add_argument("--no-takeoff", action="store_true", help="connect and stream, but do not take off")
+    d.add_argument("--duration", type=float, metavar="S", help="land after S seconds")
+    d.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
+
+    m = sub.add_parser("demo", help="fly the built-in simulated vehicle on a scenario")
+    _common(m)
+    m.add_argument("--scenario", default="fig4", metavar="NAME|FILE", help="push scenario (default fig4)")
+    m.add_argument("--headless", action="store_true", help="plain output (no terminal UI)")
+    m.add_argument("--report", metavar="FILE", help="write the flight report as JSON")
+    m.add_argument("--sim-config", metavar="FILE", help="the simulated vehicle's own config (its true parameters)")
+    m.add_argument("--mavlink-port", type=int, default=14540, metavar="PORT")
+    m.add_argument("--mocap-port", type=int, default=15010, metavar="PORT")
+    m.add_argument("--duration", type=float, metavar="S", help="land after S seconds (default: scenario length)")
+    m.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = config.load(args.config, args.set)
+        if args.command == "daemon":
+            from groundstation import daemon
+
+            opts = daemon.DaemonOptions(vehicle_url=args.vehicle, mocap=args.mocap, takeoff=not args.no_takeoff,
+                                        duration_s=args.duration, json_status=args.json)
+            return asyncio.run(daemon.run(cfg, opts))
+        if args.command == "demo":
+            from groundstation import demo
+
+            opts = demo.DemoOptions(scenario=args.scenario, report_path=args.report, sim_config=args.sim_config,
+                                    mavlink_port=args.mavlink_port, mocap_port=args.mocap_port,
+                                    duration_s=args.duration, json_status=args.json)
+            return asyncio.run(demo.run(cfg, opts))
+    except config.ConfigError as exc:
+        print(f"groundstation: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

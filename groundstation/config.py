@@ -1,0 +1,251 @@
+"""Typed, validated configuration.
+
+`config/default.toml` holds every value; a user file overrides only the keys it names, and
+`--set section.key=value` overrides single keys after that. The schema (types and ranges) lives here,
+so a wrong key, type or range is caught before anything flies, as one line that names it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, get_type_hints
+
+DEFAULT_PATH = Path(__file__).resolve().parents[1] / "config" / "default.toml"
+
+
+class ConfigError(ValueError):
+    """A configuration problem, described in one line that names the key."""
+
+
+def _range(lo: float | None = None, hi: float | None = None, *, open_lo: bool = False):
+    return field(metadata={"lo": lo, "hi": hi, "open_lo": open_lo})
+
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    sysid: int = _range(1, 255)
+    compid: int = _range(0, 255)
+    mass_kg: float = _range(0.0, 100.0, open_lo=True)
+    inertia_kg_m2: Vec3 = _range(0.0, 10.0, open_lo=True)
+    hover_thrust: float = _range(0.05, 0.95)
+    motor_time_constant_s: float = _range(0.0, 1.0, open_lo=True)
+    rate_time_constant_s: float = _range(0.0, 1.0, open_lo=True)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    position_time_constant_s: float = _range(0.05, 10.0)
+    position_damping_ratio: float = _range(0.1, 3.0)
+    attitude_time_constant_s: float = _range(0.01, 2.0)
+    yaw_time_constant_s: float = _range(0.05, 10.0)
+    max_tilt_deg: float = _range(1.0, 60.0)
+    max_body_rate_rad_s: Vec3 = _range(0.1, 20.0)
+    thrust_min: float = _range(0.0, 1.0)
+    thrust_max: float = _range(0.0, 1.0)
+    feedforward: bool = field()
+    force_compensation: bool = field()
+    rate_hz: float = _range(50.0, 1000.0)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    position_noise_m: float = _range(0.0, 1.0, open_lo=True)
+    attitude_noise_rad: float = _range(0.0, 1.0, open_lo=True)
+    accel_noise_m_s2: float = _range(0.0, 100.0, open_lo=True)
+    angular_accel_noise_rad_s2: float = _range(0.0, 1000.0, open_lo=True)
+    force_noise_n_per_sqrt_s: float = _range(0.0, 1000.0, open_lo=True)
+    torque_noise_nm_per_sqrt_s: float = _range(0.0, 100.0, open_lo=True)
+    sigma_alpha: float = _range(1e-4, 1.0)
+    sigma_beta: float = _range(0.0, 10.0)
+    sigma_kappa: float = _range(-17.0, 100.0)
+
+
+@dataclass(frozen=True)
+class AdmittanceConfig:
+    mass_kg: Vec3 = _range(0.0, 100.0, open_lo=True)
+    damping_ns_per_m: Vec3 = _range(0.0, 1000.0)
+    stiffness_n_per_m: Vec3 = _range(0.0, 1000.0)
+    brake_time_s: float = _range(0.01, 10.0)
+
+
+@dataclass(frozen=True)
+class SwitchingConfig:
+    threshold_n: float = _range(0.0, 100.0, open_lo=True)
+    dwell_s: float = _range(0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    takeoff_height_m: float = _range(0.2, 50.0)
+    takeoff_speed_m_s: float = _range(0.05, 5.0)
+    land_speed_m_s: float = _range(0.05, 3.0)
+    calibration_s: float = _range(0.0, 30.0)
+    min_height_m: float = _range(0.0, 50.0)
+    offboard_timeout_s: float = _range(1.0, 120.0)
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    url: str = field()
+    gcs_sysid: int = _range(1, 255)
+    gcs_compid: int = _range(0, 255)
+    heartbeat_timeout_s: float = _range(0.1, 120.0)
+    forward_odometry: bool = field()
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    kind: str = field()
+    address: str = field()
+    body_name: str = field()
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    dir: str = field()
+
+
+@dataclass(frozen=True)
+class Config:
+    vehicle: VehicleConfig
+    controller: ControllerConfig
+    estimator: EstimatorConfig
+    admittance: AdmittanceConfig
+    switching: SwitchingConfig
+    mission: MissionConfig
+    link: LinkConfig
+    mocap: MocapConfig
+    log: LogConfig
+
+    def replace(self, section: str, **values: Any) -> "Config":
+        """A copy with some keys of one section changed (validated like a file)."""
+        return _build(_merge(dataclasses.asdict(self), {section: values}, "--set"), "--set")
+
+
+MOCAP_KINDS = ("sim",)
+
+
+def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """The default config, overridden by the file at `path`, then by `section.key=value` strings."""
+    data = _read(DEFAULT_PATH)
+    if path is not None:
+        data = _merge(data, _read(Path(path)), str(path))
+    for item in overrides:
+        data = _merge(data, _parse_override(item), "--set")
+    return _build(data, str(path) if path else str(DEFAULT_PATH))
+
+
+def _read(path: Path) -> dict:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _parse_override(item: str) -> dict:
+    key, sep, raw = item.partition("=")
+    section, dot, name = key.strip().partition(".")
+    if not sep or not dot or not section or not name:
+        raise ConfigError(f"--set {item!r}: expected section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # bare words are strings, e.g. --set mocap.kind=sim
+    return {section: {name: value}}
+
+
+def _merge(base: dict, new: dict, source: str) -> dict:
+    out = {k: dict(v) for k, v in base.items()}
+    for section, values in new.items():
+        if section not in out:
+            raise ConfigError(f"{source}: unknown section [{section}] (known: {', '.join(out)})")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{source}: [{section}] must be a table of keys")
+        for key, value in values.items():
+            if key not in out[section]:
+                raise ConfigError(f"{source}: unknown key [{section}] {key}")
+            out[section][key] = value
+    return out
+
+
+def _build(data: dict, source: str) -> Config:
+    sections = {}
+    for sec_field in dataclasses.fields(Config):
+        cls = get_type_hints(Config)[sec_field.name]
+        values = data.get(sec_field.name, {})
+        kwargs = {}
+        hints = get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            where = f"{source}: [{sec_field.name}] {f.name}"
+            if f.name not in values:
+                raise ConfigError(f"{where}: missing")
+            kwargs[f.name] = _check(values[f.name], hints[f.name], f.metadata, where)
+        unknown = set(values) - set(kwargs)
+        if unknown:
+            raise ConfigError(f"{source}: unknown key [{sec_field.name}] {sorted(unknown)[0]}")
+        sections[sec_field.name] = cls(**kwargs)
+    cfg = Config(**sections)
+    _cross_check(cfg)
+    return cfg
+
+
+def _check(value: Any, kind: Any, meta: dict, where: str) -> Any:
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: expected true or false")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r}: expected a string")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r}: expected an integer")
+        _check_range(value, meta, where)
+        return value
+    if kind is float:
+        return _check_float(value, meta, where)
+    # Vec3
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise ConfigError(f"{where} = {value!r}: expected a list of 3 numbers (x, y, z)")
+    return tuple(_check_float(v, meta, where) for v in value)
+
+
+def _check_float(value: Any, meta: dict, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} = {value!r}: expected a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"{where} = {value!r}: must be finite")
+    _check_range(value, meta, where)
+    return value
+
+
+def _check_range(value: float, meta: dict, where: str) -> None:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value <= lo if meta.get("open_lo") else value < lo):
+        raise ConfigError(f"{where} = {value!r}: must be {'>' if meta.get('open_lo') else '>='} {lo}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{where} = {value!r}: must be <= {hi}")
+
+
+def _cross_check(cfg: Config) -> None:
+    c = cfg.controller
+    if c.thrust_min >= c.thrust_max:
+        raise ConfigError(f"[controller] thrust_min = {c.thrust_min} must be below thrust_max = {c.thrust_max}")
+    if not c.thrust_min < cfg.vehicle.hover_thrust < c.thrust_max:
+        raise ConfigError(f"[vehicle] hover_thrust = {cfg.vehicle.hover_thrust} must lie between the controller's thrust limits")
+    if cfg.mocap.kind not in MOCAP_KINDS:
+        raise ConfigError(f"[mocap] kind = {cfg.mocap.kind!r}: expected one of {', '.join(MOCAP_KINDS)}")
+    if cfg.mission.min_height_m >= cfg.mission.takeoff_height_m:
+        raise ConfigError(f"[mission] min_height_m = {cfg.mission.min_height_m} must be below takeoff_height_m")

@@ -1,0 +1,97 @@
+"""The headless offboard daemon: take off, hold with admittance armed, land on a signal.
+
+SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disarm).
+With `json_status` it prints one status object per line, once a second.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+from groundstation.config import Config
+from groundstation.flightlog import FlightLog
+from groundstation.link.mavlink import MavlinkLink
+from groundstation.mocap.factory import open_adapter
+from groundstation.runtime import FlightError, Runtime
+from groundstation.types import Mode
+
+
+@dataclass
+class DaemonOptions:
+    vehicle_url: str | None = None
+    mocap: str | None = None
+    takeoff: bool = True
+    duration_s: float | None = None
+    json_status: bool = False
+    log_stem: str | None = None
+
+
+def _print_event(t: float, text: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
+async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
+    """Fly until the duration ends or a signal arrives; returns the process exit code."""
+    log = FlightLog(cfg.log.dir, opts.log_stem)
+    rt = Runtime(cfg, MavlinkLink(cfg, opts.vehicle_url), open_adapter(cfg, opts.mocap), log, _print_event)
+    stop = asyncio.Event()
+    signals = {"count": 0}
+    loop = asyncio.get_running_loop()
+
+    def on_signal(signame: str) -> None:
+        signals["count"] += 1
+        if signals["count"] == 1:
+            _print_event(0, f"{signame}: landing (press Ctrl-C again to KILL)")
+            stop.set()
+        else:
+            asyncio.ensure_future(rt.kill())
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, on_signal, sig.name)
+    status_task = asyncio.create_task(_status_printer(rt, opts.json_status))
+    code = 0
+    try:
+        await rt.start()
+        if runtime_ready is not None:
+            runtime_ready(rt)
+        if opts.takeoff and not stop.is_set():
+            await rt.takeoff()
+        deadline = None if opts.duration_s is None else time.monotonic() + opts.duration_s
+        while not stop.is_set():
+            if deadline is not None and time.monotonic() >= deadline:
+                _print_event(0, f"duration {opts.duration_s:.0f} s over: landing")
+                break
+            if opts.takeoff and rt.loop.mode == Mode.LANDED:
+                break  # landed by itself (failsafe, kill, vehicle)
+            await asyncio.sleep(0.05)
+        if not await rt.land():
+            code = 1
+    except (TimeoutError, FlightError) as exc:
+        _print_event(0, f"error: {exc}")
+        await rt.land(timeout_s=15.0)
+        code = 1
+    finally:
+        status_task.cancel()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+        await rt.close()
+    _print_event(0, f"flight log: {log.path}")
+    return code
+
+
+async def _status_printer(rt: Runtime, as_json: bool) -> None:
+    while True:
+        await asyncio.sleep(1.0)
+        snap = rt.snapshot()
+        if as_json:
+            print(json.dumps(snap), flush=True)
+        else:
+            p, f = snap["position"], snap["f_hat_norm_n"]
+            print(f"{snap['mode']:<12} {snap['flight_mode']:<12} armed={int(snap['armed'])} "
+                  f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) m  |f|={f:.2f} N "
+                  f"(threshold {snap['threshold_n']:.2f})  mocap {snap['mocap_rate_hz']:.0f} Hz", flush=True)

@@ -1,0 +1,93 @@
+"""`groundstation demo`: start the built-in simulated vehicle as its own process and fly it.
+
+The two processes talk only over UDP, MAVLink 2 for the vehicle link and the simulated mocap
+stream for the pose, exactly as the daemon would talk to PX4 SITL and a mocap system.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from groundstation import daemon, report
+from groundstation.config import Config, ConfigError
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
+SETTLE_AFTER_SCENARIO_S = 6.0
+TAKEOFF_ALLOWANCE_S = 8.0  # take-off, calibration and settling before the scenario clock matters
+
+
+@dataclass
+class DemoOptions:
+    scenario: str = "fig4"
+    report_path: str | None = None
+    mavlink_port: int = 14540
+    mocap_port: int = 15010
+    sim_config: str | None = None
+    json_status: bool = False
+    duration_s: float | None = None  # default: the scenario's length plus take-off and settling
+
+
+def scenario_path(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise ConfigError(f"scenario file not found: {path}")
+        return path
+    path = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not path.exists():
+        known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+        raise ConfigError(f"unknown scenario {name_or_path!r} (known: {known})")
+    return path
+
+
+def scenario_end_s(path: Path) -> float:
+    """When the last push of a scenario ends (s after its time reference)."""
+    with path.open("rb") as fh:
+        data = tomllib.load(fh)
+    pushes = data.get("push", [])
+    end = max((p["start_s"] + p["duration_s"] for p in pushes), default=0.0)
+    return max(end, float(data.get("duration_s", 0.0)))
+
+
+async def run(cfg: Config, opts: DemoOptions) -> int:
+    path = scenario_path(opts.scenario)
+    out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    truth = out / "truth.csv"
+    cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{opts.mavlink_port}",
+           "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path), "--truth-log", str(truth),
+           "--sysid", str(cfg.vehicle.sysid)]
+    if opts.sim_config:
+        cmd += ["--config", opts.sim_config]
+    sim = await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE)
+    try:
+        ready = await asyncio.wait_for(sim.stdout.readline(), 20.0)
+        if not ready.startswith(b"sim-vehicle ready"):
+            raise ConfigError(f"simulated vehicle did not start: {ready.decode().strip()}")
+        print(ready.decode().strip(), file=sys.stderr, flush=True)
+        duration = opts.duration_s or scenario_end_s(path) + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S
+        cfg = cfg.replace("mocap", kind="sim", address=f"127.0.0.1:{opts.mocap_port}")
+        dopts = daemon.DaemonOptions(vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}",
+                                     duration_s=duration, json_status=opts.json_status, log_stem="flight")
+        cfg = cfg.replace("log", dir=str(out))
+        code = await daemon.run(cfg, dopts)
+    finally:
+        if sim.returncode is None:
+            sim.send_signal(signal.SIGINT)
+            try:
+                await asyncio.wait_for(sim.wait(), 5.0)
+            except asyncio.TimeoutError:
+                sim.kill()
+    result = report.evaluate(out / "flight.csv", truth, path, cfg)
+    print(report.summary(result), flush=True)
+    if opts.report_path:
+        Path(opts.report_path).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"report: {opts.report_path}", file=sys.stderr)
+    return code

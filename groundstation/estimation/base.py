@@ -1,0 +1,185 @@
+"""The error-state UKF around the process model: everything but the sigma-point arithmetic.
+
+Attitude lives on the manifold as q = q_ref ⊗ exp(δθ): predict moves q_ref with the mean's
+rotation and re-expresses each sigma point's attitude about it, update measures δθ against q_ref
+and folds the corrected δθ back into q_ref (a reset). δθ thus stays small, so plain vector sums
+of sigma points are correct and nothing wraps at ±π. The two subclasses differ only in how they
+push sigma points through the model: one per call (filterpy's UKF) or all in one batch.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints
+
+from groundstation import frames
+from groundstation.config import EstimatorConfig, VehicleConfig
+from groundstation.estimation import model
+from groundstation.estimation.layout import ATT, FORCE, N_STATE, POS, RATES, TORQUE, VEL
+from groundstation.estimation.state import EstimatorState, PredictedState, UpdateResult
+from groundstation.types import Pose
+
+# 1-σ at start-up for what a single pose does not tell (position and attitude use the measurement σ)
+INITIAL_VELOCITY_SIGMA_M_S = 0.2
+INITIAL_RATES_SIGMA_RAD_S = 0.2
+INITIAL_FORCE_SIGMA_N = 1.0
+INITIAL_TORQUE_SIGMA_NM = 0.02
+# beyond these 1-σ the estimate is no use to the controller (a long mocap gap, a diverged filter)
+HEALTHY_MAX_SIGMA = ((POS, 0.5), (VEL, 2.0), (RATES, 5.0), (ATT, 0.3), (FORCE, 10.0), (TORQUE, 1.0))
+TIME_TOLERANCE_S = 1e-6
+
+
+class ErrorStateUKF(abc.ABC):
+    """predict/update/predicted/reset_force/state over the 18 states of `layout`."""
+
+    def __init__(self, vehicle_cfg: VehicleConfig, estimator_cfg: EstimatorConfig):
+        self._params = model.ModelParams.from_config(vehicle_cfg)
+        self._cfg = estimator_cfg
+        self._points = MerweScaledSigmaPoints(N_STATE, estimator_cfg.sigma_alpha,
+                                              estimator_cfg.sigma_beta, estimator_cfg.sigma_kappa)
+        self._R = np.diag([estimator_cfg.position_noise_m**2] * 3
+                          + [estimator_cfg.attitude_noise_rad**2] * 3)
+        self._t_s: float | None = None
+
+    # ---- the two ways of doing the sigma-point arithmetic -----------------------------------
+    @abc.abstractmethod
+    def _predict_moments(self, x, P, Q, dt_s, model_args) -> tuple[np.ndarray, np.ndarray]:
+        """(x, P) after model.propagate(·, dt_s, **model_args) and the unscented transform."""
+
+    @abc.abstractmethod
+    def _update_moments(self, x, P, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x, P, innovation, S) after fusing z = h(x) + v, v ~ (0, R)."""
+
+    # ---- public API -------------------------------------------------------------------------
+    @property
+    def initialized(self) -> bool:
+        return self._t_s is not None
+
+    @property
+    def t_s(self) -> float | None:
+        return self._t_s
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """A copy of P (18, 18) in the `layout` order; the attitude block is about q_frd_to_ned."""
+        self._require_initialized()
+        return self._P.copy()
+
+    def initialize(self, pose: Pose, t_s: float | None = None) -> None:
+        """Start from one pose at rest: zero velocity, rates, force and torque (t_s: pose time by default)."""
+        self._t_s = float(pose.t_s if t_s is None else t_s)
+        self._q_ref = frames.quat_normalize(pose.q_frd_to_ned)
+        self._x = np.zeros(N_STATE)
+        self._x[POS] = pose.position_ned_m
+        sigmas = np.empty(N_STATE)
+        sigmas[POS] = self._cfg.position_noise_m
+        sigmas[VEL] = INITIAL_VELOCITY_SIGMA_M_S
+        sigmas[RATES] = INITIAL_RATES_SIGMA_RAD_S
+        sigmas[ATT] = self._cfg.attitude_noise_rad
+        sigmas[FORCE] = INITIAL_FORCE_SIGMA_N
+        sigmas[TORQUE] = INITIAL_TORQUE_SIGMA_NM
+        self._P = np.diag(sigmas**2)
+        self._thrust_eff_m_s2: float | None = None  # set by the first command: assumed settled
+        self._last_inputs = (0.0, np.zeros(3))
+        self._nis = float("nan")
+        self._failed = False
+
+    def predict(self, t_s: float, thrust_m_s2: float, rates_cmd_frd_rad_s) -> None:
+        """Advance to t_s with the interval means of the commanded thrust (m/s²) and rates (FRD)."""
+        self._require_initialized()
+        dt_s = float(t_s) - self._t_s
+        if dt_s < -TIME_TOLERANCE_S:
+            raise ValueError(f"predict to {t_s:.6f} s is before the filter time {self._t_s:.6f} s")
+        rates_cmd = np.asarray(rates_cmd_frd_rad_s, float).reshape(3)
+        thrust_cmd = float(thrust_m_s2)
+        self._last_inputs = (thrust_cmd, rates_cmd)
+        if self._thrust_eff_m_s2 is None:
+            self._thrust_eff_m_s2 = thrust_cmd
+        if dt_s <= TIME_TOLERANCE_S:
+            return
+        thrust_next, thrust_mean = model.first_order(
+            self._thrust_eff_m_s2, thrust_cmd, dt_s, self._params.thrust_time_constant_s)
+        q_ref_next = model.reference_after(self._x, self._q_ref, dt_s, rates_cmd, self._params)
+        model_args = dict(thrust_mean_m_s2=thrust_mean, rates_cmd_frd_rad_s=rates_cmd,
+                          q_ref=self._q_ref, q_ref_next=q_ref_next, params=self._params)
+        Q = model.process_noise(dt_s, self._cfg)
+        try:
+            self._x, self._P = self._predict_moments(self._x, self._P, Q, dt_s, model_args)
+        except np.linalg.LinAlgError:
+            self._failed = True  # P lost definiteness: keep the last state, report unhealthy
+            return
+        self._q_ref = q_ref_next
+        self._thrust_eff_m_s2 = float(thrust_next)
+        self._t_s = float(t_s)
+
+    def update(self, pose: Pose) -> UpdateResult:
+        """Fuse a pose taken at the filter time (call predict(pose.t_s, …) first)."""
+        self._require_initialized()
+        if abs(pose.t_s - self._t_s) > TIME_TOLERANCE_S:
+            raise ValueError(f"pose at {pose.t_s:.6f} s but the filter is at {self._t_s:.6f} s")
+        attitude_error = frames.quat_log(frames.quat_mul(frames.quat_conj(self._q_ref),
+                                                         pose.q_frd_to_ned))
+        z = np.concatenate((np.asarray(pose.position_ned_m, float), attitude_error))
+        try:
+            x, P, innovation, S = self._update_moments(self._x, self._P, z)
+        except np.linalg.LinAlgError:
+            self._failed = True
+            return UpdateResult(np.full(6, np.nan), float("nan"))
+        self._nis = float(innovation @ np.linalg.solve(S, innovation))
+        # reset: the corrected attitude becomes the reference and δθ starts again from zero
+        self._q_ref = frames.quat_normalize(frames.quat_mul(self._q_ref, frames.quat_exp(x[ATT])))
+        x[ATT] = 0.0
+        self._x = x
+        self._P = 0.5 * (P + P.T)  # P − K S Kᵀ drifts from symmetric by round-off; Cholesky reads one half
+        return UpdateResult(innovation, self._nis)
+
+    def predicted(self, t_s: float, thrust_m_s2: float | None = None,
+                  rates_cmd_frd_rad_s=None) -> PredictedState:
+        """Mean state at a later t_s (latency compensation), by default with the last commanded
+        inputs held; no covariance and no change to the filter."""
+        self._require_initialized()
+        dt_s = float(t_s) - self._t_s
+        if dt_s <= TIME_TOLERANCE_S:
+            return self._snapshot(self._t_s, self._x, self._q_ref)
+        thrust_cmd = self._last_inputs[0] if thrust_m_s2 is None else float(thrust_m_s2)
+        rates_cmd = (self._last_inputs[1] if rates_cmd_frd_rad_s is None
+                     else np.asarray(rates_cmd_frd_rad_s, float).reshape(3))
+        thrust_eff = thrust_cmd if self._thrust_eff_m_s2 is None else self._thrust_eff_m_s2
+        _, thrust_mean = model.first_order(thrust_eff, thrust_cmd, dt_s,
+                                           self._params.thrust_time_constant_s)
+        q_ref_next = model.reference_after(self._x, self._q_ref, dt_s, rates_cmd, self._params)
+        x = model.propagate(self._x[None], dt_s, thrust_mean, rates_cmd, self._q_ref, q_ref_next,
+                            self._params)[0]
+        return self._snapshot(float(t_s), x, q_ref_next)
+
+    def reset_force(self) -> None:
+        """Forget the external force and torque (e.g. ground contact before take-off)."""
+        self._require_initialized()
+        for block, sigma in ((FORCE, INITIAL_FORCE_SIGMA_N), (TORQUE, INITIAL_TORQUE_SIGMA_NM)):
+            self._x[block] = 0.0
+            self._P[block, :] = 0.0
+            self._P[:, block] = 0.0
+            self._P[block, block] = np.eye(3) * sigma**2
+
+    def state(self) -> EstimatorState:
+        self._require_initialized()
+        snap = self._snapshot(self._t_s, self._x, self._q_ref)
+        diag = np.diag(self._P)
+        bounded = all(np.all(diag[block] < sigma**2) for block, sigma in HEALTHY_MAX_SIGMA)
+        healthy = (not self._failed and bounded and np.all(diag > 0.0)
+                   and np.all(np.isfinite(self._x)) and np.all(np.isfinite(self._P))
+                   and np.all(np.isfinite(self._q_ref)))
+        return EstimatorState(**vars(snap), force_sigma_n=np.sqrt(np.maximum(diag[FORCE], 0.0)),
+                              nis=self._nis, healthy=bool(healthy))
+
+    # ---- helpers ----------------------------------------------------------------------------
+    def _snapshot(self, t_s: float, x: np.ndarray, q_ref: np.ndarray) -> PredictedState:
+        q = frames.quat_normalize(frames.quat_mul(q_ref, frames.quat_exp(x[ATT])))
+        return PredictedState(t_s, x[POS].copy(), x[VEL].copy(), x[RATES].copy(), q,
+                              x[FORCE].copy(), x[TORQUE].copy())
+
+    def _require_initialized(self) -> None:
+        if self._t_s is None:
+            raise RuntimeError("the estimator needs initialize(pose) first")

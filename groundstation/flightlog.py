@@ -1,0 +1,87 @@
+"""The flight log: one CSV of the estimator/controller per run plus a text file of events.
+
+Columns (units in the names; frames: world NED, body FRD):
+  t_s                 monotonic clock (time.monotonic(); the simulator's truth log uses the same clock)
+  mode                ground-station mode (idle, takeoff, calibrating, position, interaction, landing, ...)
+  x_m y_m z_m         estimated position, NED
+  vx_m_s vy_m_s vz_m_s  estimated velocity, NED
+  xr_m yr_m zr_m      reference position Λr, NED
+  vxr_m_s vyr_m_s vzr_m_s  reference velocity, NED
+  fx_n fy_n fz_n      estimated external force f̂ (calibrated offset removed), NED
+  f_norm_n            |f̂|
+  thrust_norm         commanded collective thrust, 0..1
+  p_rad_s q_rad_s r_rad_s  commanded body rates, FRD
+  hover_thrust        the hover thrust in use (after calibration)
+  nis                 normalized innovation squared of the last pose
+  pose_age_s          age of the last fused pose
+  armed               vehicle armed (0/1, from its heartbeat)
+  flight_mode         PX4 flight mode
+Rows are kept as numbers on the control path and formatted when flushed, at least once a second.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from groundstation.loop import LoopStatus
+from groundstation.types import VehicleStatus
+
+COLUMNS = ("t_s,mode,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,xr_m,yr_m,zr_m,vxr_m_s,vyr_m_s,vzr_m_s,"
+           "fx_n,fy_n,fz_n,f_norm_n,thrust_norm,p_rad_s,q_rad_s,r_rad_s,hover_thrust,nis,pose_age_s,"
+           "armed,flight_mode").split(",")
+FLUSH_S = 1.0
+
+
+class FlightLog:
+    def __init__(self, directory: str | Path, stem: str | None = None):
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        stem = stem or time.strftime("flight-%Y%m%d-%H%M%S")
+        self.path = self.dir / f"{stem}.csv"
+        self.events_path = self.dir / f"{stem}.events.txt"
+        self._csv = self.path.open("w", buffering=1 << 16)
+        self._events = self.events_path.open("w", buffering=1)
+        self._csv.write(",".join(COLUMNS) + "\n")
+        self._rows: list[tuple] = []
+        self._last_flush = time.monotonic()
+
+    def record(self, s: LoopStatus, vehicle: VehicleStatus) -> None:
+        self._rows.append((s.t_s, s.mode.value, *s.position_ned_m, *s.velocity_ned_m_s,
+                           *s.reference_ned_m, *s.reference_velocity_ned_m_s, *s.force_ned_n,
+                           s.force_norm_n, s.thrust_norm, *s.rates_frd_rad_s, s.hover_thrust, s.nis,
+                           s.pose_age_s, int(vehicle.armed), vehicle.flight_mode))
+        if s.t_s - self._last_flush >= FLUSH_S:
+            self.flush()
+
+    def event(self, t_s: float, text: str) -> None:
+        self._events.write(f"{t_s:.3f} {text}\n")
+
+    def flush(self) -> None:
+        lines = []
+        for row in self._rows:
+            rest = ",".join(v if isinstance(v, str) else f"{v:.6g}" for v in row[1:])
+            lines.append(f"{row[0]:.4f},{rest}")
+        if lines:
+            self._csv.write("\n".join(lines) + "\n")
+        self._csv.flush()
+        self._rows.clear()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        self.flush()
+        self._csv.close()
+        self._events.close()
+
+
+def read(path: str | Path) -> dict[str, list]:
+    """Columns of a flight log (numbers as floats, mode and flight_mode as strings)."""
+    import csv
+
+    with Path(path).open() as fh:
+        rows = list(csv.DictReader(fh))
+    out: dict[str, list] = {c: [] for c in COLUMNS}
+    for row in rows:
+        for c in COLUMNS:
+            out[c].append(row[c] if c in ("mode", "flight_mode") else float(row[c]))
+    return out

@@ -1,0 +1,143 @@
+"""Rotations and frames: the one place for quaternion maths and frame conversions.
+
+Conventions used everywhere in the ground station:
+- world frame NED (x north, y east, z down), body frame FRD (x forward, y right, z down);
+- quaternions are (w, x, y, z) arrays, Hamilton product, and `q` rotates body FRD vectors into the
+  world NED frame: v_ned = R(q) v_frd;
+- rotation vectors (axis * angle, rad) parametrise small attitude errors in the body frame:
+  q = q_ref ⊗ exp(δθ).
+All functions accept arrays with leading batch dimensions (..., 4) / (..., 3) so the estimator can
+push every sigma point through one call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+E3 = np.array([0.0, 0.0, 1.0])  # world "down" in NED; gravity acts along +E3
+GRAVITY_M_S2 = 9.80665
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        axis=-1,
+    )
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, float)
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion with w >= 0 (the hemisphere is fixed so differences never wrap by 2π)."""
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0.0, -q, q)
+
+
+def quat_exp(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternion of a rotation vector (rad), exact for any angle."""
+    v = np.asarray(rotvec, float)
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(x/2)/x with its series near 0, so tiny angles keep full precision
+    small = angle < 1e-8
+    scale = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
+    return np.concatenate((np.cos(half), v * scale), axis=-1)
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of a unit quaternion, angle in [0, π] (q and −q give the same)."""
+    q = quat_normalize(q)
+    w = np.clip(q[..., :1], -1.0, 1.0)
+    vec = q[..., 1:]
+    s = np.linalg.norm(vec, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, w)
+    small = s < 1e-8
+    scale = np.where(small, 2.0 / np.where(w == 0.0, 1.0, w), angle / np.where(small, 1.0, s))
+    return vec * scale
+
+
+def rotmat_to_quat(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, stable for any angle)."""
+    tr = np.trace(r)
+    i = int(np.argmax([tr, r[0, 0], r[1, 1], r[2, 2]]))
+    if i == 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    elif i == 1:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+    elif i == 2:
+        s = 2.0 * math.sqrt(1.0 - r[0, 0] + r[1, 1] - r[2, 2])
+        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 - r[0, 0] - r[1, 1] + r[2, 2])
+        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    return quat_normalize(np.array(q))
+
+
+def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (..., 3, 3) taking body FRD vectors to world NED."""
+    q = np.asarray(q, float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        (
+            np.stack((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)), -1),
+            np.stack((2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)), -1),
+            np.stack((2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), -1),
+        ),
+        axis=-2,
+    )
+
+
+def rotate(q: np.ndarray, v_body: np.ndarray) -> np.ndarray:
+    """v_ned = R(q) v_frd."""
+    return np.einsum("...ij,...j->...i", quat_to_rotmat(q), v_body)
+
+
+def body_z_ned(q: np.ndarray) -> np.ndarray:
+    """The body FRD z axis (pointing down through the vehicle's belly) expressed in NED: R(q) e3."""
+    q = np.asarray(q, float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)), axis=-1)
+
+
+def euler_frd(q: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) in rad, aerospace ZYX order, as MAVLink's ATTITUDE reports them."""
+    q = np.asarray(q, float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack((roll, pitch, yaw), axis=-1)
+
+
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Unit quaternion from ZYX (yaw, then pitch, then roll) Euler angles in rad."""
+    qz = quat_exp(np.array([0.0, 0.0, yaw]))
+    qy = quat_exp(np.array([0.0, pitch, 0.0]))
+    qx = quat_exp(np.array([roll, 0.0, 0.0]))
+    return quat_normalize(quat_mul(quat_mul(qz, qy), qx))
+
+
+def yaw_of(q: np.ndarray) -> float:
+    return float(euler_frd(q)[..., 2])
+
+
+def wrap_pi(angle: np.ndarray | float) -> np.ndarray | float:
+    """Angle wrapped into [−π, π)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi

@@ -1,0 +1,1 @@
+"""Vehicle links: one interface (`base.VehicleLink`), one module per protocol stack."""

@@ -1,0 +1,217 @@
+"""The vehicle link over pymavlink (MAVLink 2), driven by asyncio.
+
+The socket is registered with the event loop (`add_reader`), so receiving never blocks the control
+tick. Only messages from the configured vehicle sysid/compid change the vehicle status; everything
+else is counted. Malformed datagrams come out of pymavlink as BAD_DATA and are counted and dropped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import time
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
+
+from pymavlink import mavutil  # noqa: E402
+
+from groundstation.config import Config  # noqa: E402
+from groundstation.link import px4  # noqa: E402
+from groundstation.types import Command, LandedState, Pose, VehicleStatus  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+IGNORE_ATTITUDE = 128  # SET_ATTITUDE_TARGET type_mask: rates and thrust only
+ACK_TIMEOUT_S = 0.5
+ACK_RETRIES = 3
+# ODOMETRY.pose_covariance is the upper triangle of a 6x6 matrix: these are its diagonal entries
+_POSE_COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
+
+
+class MavlinkLink:
+    def __init__(self, cfg: Config, url: str | None = None):
+        self.cfg = cfg
+        self.url = url or cfg.link.url
+        self.status = VehicleStatus(counters={
+            "rx": 0, "bad_data": 0, "foreign": 0, "heartbeats": 0, "setpoints_sent": 0,
+            "rejected_setpoints": 0, "odometry_sent": 0, "acks": 0,
+        })
+        self.on_message = None  # optional callback(msg) for observers (flight log, TUI)
+        self._conn = mavutil.mavlink_connection(
+            self.url, source_system=cfg.link.gcs_sysid, source_component=cfg.link.gcs_compid,
+            dialect="common", autoreconnect=True)
+        self._conn.mav.robust_parsing = True
+        self._target = (cfg.vehicle.sysid, cfg.vehicle.compid)
+        self._boot_s = time.monotonic()
+        self._acks: dict[int, asyncio.Future] = {}
+        self._params: dict[str, asyncio.Future] = {}
+        self._heartbeat_seen = asyncio.Event()
+        self._tasks: list[asyncio.Task] = []
+        self._loop: asyncio.AbstractEventLoop | None = None
+        odo_cov = [math.nan] * 21
+        pos_var, att_var = cfg.estimator.position_noise_m**2, cfg.estimator.attitude_noise_rad**2
+        for i, idx in enumerate(_POSE_COV_DIAGONAL):
+            odo_cov[idx] = pos_var if i < 3 else att_var
+        self._odo_cov = odo_cov
+
+    # ---- lifecycle --------------------------------------------------------------------------
+    async def connect(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(self._conn.port.fileno(), self._on_readable)
+        self._tasks.append(asyncio.create_task(self._heartbeat_task()))
+        try:
+            await asyncio.wait_for(self._heartbeat_seen.wait(), self.cfg.link.heartbeat_timeout_s)
+        except asyncio.TimeoutError:
+            raise TimeoutError(f"no heartbeat from vehicle sysid {self._target[0]} on {self.url} "
+                               f"within {self.cfg.link.heartbeat_timeout_s:.0f} s") from None
+
+    def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        if self._loop is not None:
+            self._loop.remove_reader(self._conn.port.fileno())
+        self._conn.close()
+
+    async def _heartbeat_task(self) -> None:
+        while True:
+            self._conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                          mavlink.MAV_STATE_ACTIVE)
+            await asyncio.sleep(1.0)
+
+    # ---- receiving --------------------------------------------------------------------------
+    def _on_readable(self) -> None:
+        while True:
+            try:
+                msg = self._conn.recv_msg()
+            except (OSError, ValueError, IndexError):  # pymavlink raises these on some garbage
+                self.status.counters["bad_data"] += 1
+                return
+            if msg is None:
+                return
+            self._handle(msg)
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        counters = self.status.counters
+        if kind == "BAD_DATA":
+            counters["bad_data"] += 1
+            return
+        counters["rx"] += 1
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != self._target:
+            counters["foreign"] += 1
+            return
+        self.status.last_rx_t_s = time.monotonic()
+        if self.on_message is not None:
+            self.on_message(msg)
+        if kind == "HEARTBEAT":
+            self._on_heartbeat(msg)
+        elif kind == "EXTENDED_SYS_STATE":
+            try:
+                self.status.landed_state = LandedState(msg.landed_state)
+            except ValueError:
+                self.status.landed_state = LandedState.UNDEFINED
+        elif kind == "COMMAND_ACK":
+            counters["acks"] += 1
+            fut = self._acks.get(msg.command)
+            if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
+                fut.set_result(msg.result)
+        elif kind == "PARAM_VALUE":
+            fut = self._params.get(msg.param_id)
+            if fut is not None and not fut.done():
+                fut.set_result(float(msg.param_value))
+
+    def _on_heartbeat(self, msg) -> None:
+        st = self.status
+        st.connected = True
+        st.heartbeat_t_s = time.monotonic()
+        st.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        st.custom_mode = msg.custom_mode
+        st.flight_mode = px4.mode_name(msg.custom_mode)
+        st.system_status = msg.system_status
+        st.counters["heartbeats"] += 1
+        self._heartbeat_seen.set()
+
+    @property
+    def packet_loss_percent(self) -> float:
+        """Sequence-number loss of the vehicle's stream, as pymavlink counts it."""
+        total = self._conn.mav_count + self._conn.mav_loss
+        return 100.0 * self._conn.mav_loss / total if total else 0.0
+
+    # ---- sending ----------------------------------------------------------------------------
+    def _boot_ms(self) -> int:
+        return int((time.monotonic() - self._boot_s) * 1000) & 0xFFFFFFFF
+
+    def send(self, cmd: Command) -> bool:
+        values = (cmd.thrust_norm, *cmd.rates_frd_rad_s)
+        # the last line of defence: nothing non-finite or out of range ever reaches the autopilot
+        if not all(math.isfinite(v) for v in values) or not 0.0 <= cmd.thrust_norm <= 1.0:
+            self.status.counters["rejected_setpoints"] += 1
+            return False
+        p, q, r = (float(v) for v in cmd.rates_frd_rad_s)
+        self._conn.mav.set_attitude_target_send(
+            self._boot_ms(), *self._target, IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0], p, q, r,
+            float(cmd.thrust_norm))
+        self.status.counters["setpoints_sent"] += 1
+        return True
+
+    def send_pose(self, pose: Pose) -> None:
+        p, q = pose.position_ned_m, pose.q_frd_to_ned
+        nan = math.nan
+        self._conn.mav.odometry_send(
+            int(time.time() * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            float(p[0]), float(p[1]), float(p[2]), [float(v) for v in q], nan, nan, nan, nan, nan, nan,
+            self._odo_cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
+        self.status.counters["odometry_sent"] += 1
+
+    async def command(self, command: int, *params: float) -> int | None:
+        """COMMAND_LONG with retries; the MAV_RESULT of its ACK, or None if none came."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(ACK_RETRIES):
+            fut = asyncio.get_running_loop().create_future()
+            self._acks[command] = fut
+            self._conn.mav.command_long_send(*self._target, command, attempt, *p)
+            try:
+                return await asyncio.wait_for(fut, ACK_TIMEOUT_S)
+            except asyncio.TimeoutError:
+                continue
+            finally:
+                self._acks.pop(command, None)
+        return None
+
+    async def arm(self) -> bool:
+        ok = await self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+        if ok:  # the next heartbeat will say so too, up to a second later
+            self.status.armed = True
+        return ok
+
+    async def disarm(self, force: bool = False) -> bool:
+        ok = await self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                px4.KILL_MAGIC if force else 0) == mavlink.MAV_RESULT_ACCEPTED
+        if ok:
+            self.status.armed = False
+        return ok
+
+    async def set_mode(self, main: int, sub: int = 0) -> bool:
+        return await self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                  main, sub) == mavlink.MAV_RESULT_ACCEPTED
+
+    async def set_offboard(self) -> bool:
+        return await self.set_mode(px4.MAIN_OFFBOARD)
+
+    async def land(self) -> bool:
+        return await self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan,
+                                  math.nan) == mavlink.MAV_RESULT_ACCEPTED
+
+    async def read_param(self, name: str, timeout_s: float = 1.0) -> float | None:
+        for _ in range(ACK_RETRIES):
+            fut = asyncio.get_running_loop().create_future()
+            self._params[name] = fut
+            self._conn.mav.param_request_read_send(*self._target, name.encode(), -1)
+            try:
+                return await asyncio.wait_for(fut, timeout_s / ACK_RETRIES)
+            except asyncio.TimeoutError:
+                continue
+            finally:
+                self._params.pop(name, None)
+        return None

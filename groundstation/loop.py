@@ -1,0 +1,343 @@
+"""ControlLoop: the pure, clock-injected core.  `step(pose, now, vehicle) -> Command`.
+
+One tick: fuse the pose into the UKF, predict the state to `now` (latency compensation), run the
+mission phase (take-off, calibration, hold, land), the switching rule and the admittance
+controller, and turn the reference into thrust and body rates. No sockets, no clocks of its own:
+the daemon, the TUI, the tests, the analysis and the benchmarks all drive this same object.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation import frames
+from groundstation.config import AdmittanceConfig, Config, SwitchingConfig
+from groundstation.control.admittance import Admittance
+from groundstation.control.position import PositionController, Reference, attitude_rates
+from groundstation.control.switching import SwitchingRule
+from groundstation.estimation import ForceEstimator
+from groundstation.mission import Descent, Ramp, TouchdownDetector
+from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
+
+GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
+SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
+MOCAP_TIMEOUT_S = 0.25
+FAILSAFE_THRUST_OF_HOVER = 0.9  # sinks at roughly 1 m/s² below hover: a slow, level descent
+
+
+@dataclass(frozen=True)
+class LoopStatus:
+    """A snapshot for the faces (TUI, daemon --json, flight log)."""
+
+    t_s: float
+    mode: Mode
+    admittance_enabled: bool
+    position_ned_m: np.ndarray
+    velocity_ned_m_s: np.ndarray
+    reference_ned_m: np.ndarray
+    reference_velocity_ned_m_s: np.ndarray
+    force_ned_n: np.ndarray  # estimate with the calibrated offset removed: what the switching sees
+    force_norm_n: float
+    force_sigma_n: np.ndarray
+    threshold_n: float
+    dwell_s: float
+    dwell_elapsed_s: float
+    thrust_norm: float
+    rates_frd_rad_s: np.ndarray
+    hover_thrust: float
+    estimator_healthy: bool
+    nis: float
+    pose_age_s: float
+    poses_fused: int
+    poses_rejected: int
+
+
+class CommandHistory:
+    """Commands as sent, piecewise constant, so the estimator can use their exact time average."""
+
+    def __init__(self):
+        self._items: deque[tuple[float, float, np.ndarray]] = deque()
+
+    def append(self, t_s: float, thrust_norm: float, rates_frd_rad_s: np.ndarray) -> None:
+        self._items.append((t_s, thrust_norm, rates_frd_rad_s))
+
+    def mean(self, t0_s: float, t1_s: float) -> tuple[float, np.ndarray]:
+        """Time-average of (thrust_norm, rates) over [t0, t1]; drops what is older than t0."""
+        while len(self._items) > 1 and self._items[1][0] <= t0_s:
+            self._items.popleft()
+        if not self._items or t1_s <= t0_s:
+            return (self._items[-1][1], self._items[-1][2]) if self._items else (0.0, np.zeros(3))
+        thrust, rates, total = 0.0, np.zeros(3), 0.0
+        for i, (t, u, w) in enumerate(self._items):
+            start = max(t, t0_s) if i else t0_s
+            end = self._items[i + 1][0] if i + 1 < len(self._items) else t1_s
+            span = min(end, t1_s) - start
+            if span > 0:
+                thrust += u * span
+                rates = rates + w * span
+                total += span
+        return (thrust / total, rates / total) if total > 0 else (self._items[-1][1], self._items[-1][2])
+
+
+class ControlLoop:
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        self.estimator = ForceEstimator(cfg.vehicle, cfg.estimator)
+        self.controller = PositionController(cfg.controller)
+        self.admittance = Admittance(cfg.admittance)
+        self.switching = SwitchingRule(cfg.switching)
+        self.mode = Mode.IDLE
+        self.admittance_enabled = True
+        self.events: list[tuple[float, str]] = []  # (t_s, text); the runtime drains and logs them
+        self.hover_thrust = cfg.vehicle.hover_thrust
+        self.force_offset_ned_n = np.zeros(3)
+        self._history = CommandHistory()
+        self._est_t_s: float | None = None
+        self._last_pose_t_s = -math.inf
+        self._last_step_s: float | None = None
+        self._ground_z = 0.0
+        self._yaw = 0.0
+        self._hold = np.zeros(3)
+        self._braking = False
+        self._phase_t0 = 0.0
+        self._ramp: Ramp | None = None
+        self._descent: Descent | None = None
+        self._touchdown: TouchdownDetector | None = None
+        self._calib: list[tuple[np.ndarray, float]] = []
+        self._calibrated_at: float | None = None
+        self._last_cmd = Command.idle(0.0)
+        self._tilt = 0.0
+        self._nis = 0.0
+        self._pred = None  # the last tick's latency-compensated state, and the filter's own
+        self._est = None
+        self.poses_fused = 0
+        self.poses_rejected = 0
+
+    # ---- operator / runtime requests -------------------------------------------------------
+    def takeoff(self, now_s: float) -> bool:
+        if self.mode not in (Mode.IDLE, Mode.LANDED) or self._est_t_s is None:
+            return False
+        st = self.estimator.predicted(now_s)
+        self._ground_z = float(st.position_ned_m[2])
+        self._yaw = frames.yaw_of(st.q_frd_to_ned)
+        goal = st.position_ned_m - np.array([0.0, 0.0, self.cfg.mission.takeoff_height_m])
+        self._ramp = Ramp(now_s, st.position_ned_m, goal, self.cfg.mission.takeoff_speed_m_s, self._yaw)
+        self.admittance.reset(st.position_ned_m)
+        self._set_mode(now_s, Mode.TAKEOFF, f"take-off to {self.cfg.mission.takeoff_height_m:.2f} m")
+        return True
+
+    def land(self, now_s: float) -> bool:
+        if self.mode in (Mode.IDLE, Mode.LANDED, Mode.LANDING):
+            return False
+        self.switching.reset()
+        start = self.admittance.position_ned_m.copy()
+        self._descent = Descent(now_s, start, self.cfg.mission.land_speed_m_s, self._yaw)
+        self._touchdown = TouchdownDetector(self._ground_z)
+        self._set_mode(now_s, Mode.LANDING, "landing")
+        return True
+
+    def hold(self, now_s: float) -> None:
+        """Leave interaction and freeze the reference where it is (it brakes to a stop first)."""
+        if self.mode == Mode.INTERACTION:
+            self.switching.reset()
+            self._braking = True
+            self._set_mode(now_s, Mode.POSITION, "hold (operator)")
+
+    def set_admittance_enabled(self, now_s: float, enabled: bool) -> None:
+        self.admittance_enabled = enabled
+        if not enabled:
+            self.hold(now_s)
+        self.events.append((now_s, f"admittance {'enabled' if enabled else 'disabled'}"))
+
+    def set_admittance_params(self, now_s: float, cfg: AdmittanceConfig) -> None:
+        self.admittance.set_params(cfg)
+        self.events.append((now_s, f"admittance M={cfg.mass_kg} D={cfg.damping_ns_per_m} K={cfg.stiffness_n_per_m}"))
+
+    def set_switching_params(self, now_s: float, cfg: SwitchingConfig) -> None:
+        self.switching.set_params(cfg)
+        self.events.append((now_s, f"switching threshold={cfg.threshold_n} N dwell={cfg.dwell_s} s"))
+
+    def set_hover_thrust(self, now_s: float, hover_thrust: float, source: str) -> None:
+        self.hover_thrust = hover_thrust
+        self.events.append((now_s, f"hover thrust {hover_thrust:.3f} ({source})"))
+
+    def enter_failsafe(self, now_s: float, reason: str) -> None:
+        if self.mode != Mode.FAILSAFE:
+            self.switching.reset()
+            self._set_mode(now_s, Mode.FAILSAFE, f"failsafe: {reason}")
+
+    def landed_by_vehicle(self, now_s: float) -> None:
+        if self.mode != Mode.LANDED:
+            self._set_mode(now_s, Mode.LANDED, "landed (vehicle)")
+
+    # ---- the tick --------------------------------------------------------------------------
+    def step(self, pose: Pose | None, now_s: float, vehicle: VehicleStatus) -> Command:
+        if pose is not None:
+            self._fuse(pose)
+        dt = 0.0 if self._last_step_s is None else min(max(now_s - self._last_step_s, 0.0), 0.1)
+        self._last_step_s = now_s
+        if self._est_t_s is None:
+            return self._send(Command.idle(now_s))
+        st = self._pred = self.estimator.predicted(now_s)
+        if self.mode in (Mode.IDLE, Mode.LANDED):
+            self._est = self.estimator.state()
+            return self._send(Command.idle(now_s))
+        if now_s - self._last_pose_t_s > MOCAP_TIMEOUT_S and self.mode != Mode.FAILSAFE:
+            self.enter_failsafe(now_s, f"no mocap pose for {now_s - self._last_pose_t_s:.2f} s")
+        if self.mode == Mode.FAILSAFE:
+            self._est = self.estimator.state()
+            return self._send(self._blind_descent(now_s, st.q_frd_to_ned))
+
+        height = self._ground_z - float(st.position_ned_m[2])
+        if height < GROUND_CLEARANCE_M:
+            self.estimator.reset_force()  # ground contact is not a push
+        est = self._est = self.estimator.state()
+        force = est.force_ned_n - self.force_offset_ned_n
+
+        self._advance_mission(now_s, dt, st, force, vehicle)
+        compensate = self.mode in (Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
+            and height >= GROUND_CLEARANCE_M
+        out = self.controller.update(
+            self.admittance.reference(self._yaw), st.position_ned_m, st.velocity_ned_m_s,
+            st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg)
+        self._tilt = out.tilt_rad
+        thrust = out.thrust_m_s2 * self.hover_thrust / frames.GRAVITY_M_S2
+        thrust = min(max(thrust, self.cfg.controller.thrust_min), self.cfg.controller.thrust_max)
+        if self.mode == Mode.LANDED:
+            return self._send(Command.idle(now_s))
+        return self._send(Command(now_s, thrust, out.rates_frd_rad_s))
+
+    def _blind_descent(self, now_s: float, q: np.ndarray) -> Command:
+        """Without a trustworthy pose: level the vehicle on the predicted attitude and sink slowly.
+        The runtime also asks the autopilot to land, which overrides this when it is accepted."""
+        level = frames.quat_exp(np.array([0.0, 0.0, self._yaw]))
+        rates = attitude_rates(q, level, self.controller.rate_gain)
+        return Command(now_s, FAILSAFE_THRUST_OF_HOVER * self.hover_thrust, rates)
+
+    def _advance_mission(self, now_s, dt, st, force, vehicle: VehicleStatus) -> None:
+        m = self.cfg.mission
+        if self.mode == Mode.TAKEOFF:
+            self.admittance.track(self._ramp.at(now_s))
+            goal = self._ramp.at(math.inf).position_ned_m
+            if (self._ramp.done(now_s) and np.linalg.norm(st.position_ned_m - goal) < 0.1
+                    and np.linalg.norm(st.velocity_ned_m_s) < 0.2):
+                self._hold = goal
+                self._calib = []
+                self._calibrated_at = None
+                self._set_mode(now_s, Mode.CALIBRATING, "hover calibration")
+        elif self.mode == Mode.CALIBRATING:
+            self.admittance.track(Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw))
+            if self._calibrated_at is None:
+                self._calib.append((self._est.force_ned_n, self._last_cmd.thrust_norm))
+                if now_s - self._phase_t0 >= m.calibration_s:
+                    self._finish_calibration(now_s)
+            elif now_s - self._calibrated_at >= SETTLE_S:
+                self.switching.reset()
+                self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
+                               if self.admittance_enabled else "position hold")
+        elif self.mode in (Mode.POSITION, Mode.INTERACTION):
+            norm = float(np.linalg.norm(force))
+            interacting = self.switching.update(now_s, norm) if self.admittance_enabled else False
+            if interacting and self.mode == Mode.POSITION:
+                self._braking = False
+                self._set_mode(now_s, Mode.INTERACTION, f"interaction: |f| = {norm:.2f} N")
+            elif not interacting and self.mode == Mode.INTERACTION:
+                self._braking = True
+                self._set_mode(now_s, Mode.POSITION, f"position: |f| = {norm:.2f} N")
+            hold = Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw)
+            if self.mode == Mode.INTERACTION:
+                self.admittance.admit(dt, force, hold)
+            elif self._braking:
+                if self.admittance.brake(dt):
+                    self._braking = False
+                    self._hold = self.admittance.position_ned_m.copy()
+                    self.events.append((now_s, "holding at " + _fmt(self._hold)))
+            else:
+                self.admittance.track(hold)
+            self.admittance.limit_floor(self._ground_z - m.min_height_m)
+        elif self.mode == Mode.LANDING:
+            self.admittance.track(self._descent.at(now_s))
+            fraction = self._last_cmd.thrust_norm / self.hover_thrust
+            landed_flag = vehicle.landed_state == LandedState.ON_GROUND
+            if self._touchdown.update(now_s, float(st.position_ned_m[2]), float(st.velocity_ned_m_s[2]),
+                                      fraction) or (landed_flag and now_s - self._phase_t0 > 1.0):
+                self._set_mode(now_s, Mode.LANDED, "touchdown")
+
+    def _finish_calibration(self, now_s: float) -> None:
+        forces = np.array([f for f, _ in self._calib])
+        thrusts = np.array([u for _, u in self._calib])
+        f_mean, u_mean = forces.mean(axis=0), float(thrusts.mean())
+        # v̇z = g − k u + fz/m with k = g/hover: a mean fz the vehicle does not feel is a wrong k
+        k = frames.GRAVITY_M_S2 / self.hover_thrust
+        k_true = k - f_mean[2] / (self.cfg.vehicle.mass_kg * u_mean)
+        old = self.hover_thrust
+        self.hover_thrust = frames.GRAVITY_M_S2 / k_true
+        self.force_offset_ned_n = np.array([f_mean[0], f_mean[1], 0.0])
+        self.estimator.reset_force()
+        self._calibrated_at = now_s
+        self.events.append((now_s, f"calibrated: hover thrust {old:.3f} -> {self.hover_thrust:.3f}, "
+                                   f"force offset {_fmt(self.force_offset_ned_n)} N"))
+
+    def _fuse(self, pose: Pose) -> None:
+        if not (np.all(np.isfinite(pose.position_ned_m)) and np.all(np.isfinite(pose.q_frd_to_ned))
+                and abs(np.linalg.norm(pose.q_frd_to_ned) - 1.0) < 1e-3):
+            self.poses_rejected += 1
+            return
+        if self._est_t_s is None:
+            self.estimator.initialize(pose, pose.t_s)
+            self._est_t_s = pose.t_s
+            self._last_pose_t_s = pose.t_s
+            self.poses_fused += 1
+            return
+        if pose.t_s <= self._est_t_s:
+            self.poses_rejected += 1  # out of order or duplicate: its moment has passed
+            return
+        u, w = self._history.mean(self._est_t_s, pose.t_s)
+        self.estimator.predict(pose.t_s, u * frames.GRAVITY_M_S2 / self.hover_thrust, w)
+        _, self._nis = self.estimator.update(pose)
+        self._est_t_s = pose.t_s
+        self._last_pose_t_s = pose.t_s
+        self.poses_fused += 1
+
+    def _send(self, cmd: Command) -> Command:
+        self._history.append(cmd.t_s, cmd.thrust_norm, cmd.rates_frd_rad_s)
+        self._last_cmd = cmd
+        return cmd
+
+    def _set_mode(self, now_s: float, mode: Mode, text: str) -> None:
+        self.mode = mode
+        self._phase_t0 = now_s
+        self.events.append((now_s, text))
+
+    # ---- what the faces show ---------------------------------------------------------------
+    def status(self, now_s: float) -> LoopStatus:
+        """What the faces show, as of the last tick (nothing is recomputed here)."""
+        if self._est is None and self._est_t_s is not None:  # fused a pose but not ticked yet
+            self._pred, self._est = self.estimator.predicted(now_s), self.estimator.state()
+        st, est = self._pred, self._est
+        ready = est is not None
+        force = est.force_ned_n - self.force_offset_ned_n if ready else np.zeros(3)
+        z3 = np.zeros(3)
+        return LoopStatus(
+            t_s=now_s, mode=self.mode, admittance_enabled=self.admittance_enabled,
+            position_ned_m=st.position_ned_m if ready else z3,
+            velocity_ned_m_s=st.velocity_ned_m_s if ready else z3,
+            reference_ned_m=self.admittance.position_ned_m.copy(),
+            reference_velocity_ned_m_s=self.admittance.velocity_ned_m_s.copy(),
+            force_ned_n=force, force_norm_n=float(np.linalg.norm(force)),
+            force_sigma_n=est.force_sigma_n if ready else z3,
+            threshold_n=self.switching.cfg.threshold_n, dwell_s=self.switching.cfg.dwell_s,
+            dwell_elapsed_s=self.switching.dwell_elapsed_s(now_s),
+            thrust_norm=self._last_cmd.thrust_norm, rates_frd_rad_s=self._last_cmd.rates_frd_rad_s,
+            hover_thrust=self.hover_thrust, estimator_healthy=bool(est.healthy) if ready else False,
+            nis=float(self._nis), pose_age_s=now_s - self._last_pose_t_s,
+            poses_fused=self.poses_fused, poses_rejected=self.poses_rejected,
+        )
+
+
+def _fmt(v: np.ndarray) -> str:
+    return "(" + ", ".join(f"{x:+.2f}" for x in v) + ")"

@@ -1,0 +1,1 @@
+"""Motion-capture adapters: one interface (`base.MocapAdapter`), one module per system."""

@@ -1,0 +1,165 @@
+"""What a flight did, measured against the simulator's ground truth.
+
+`evaluate` reads the ground station's flight log and the simulator's truth log (both stamped with
+the shared monotonic clock) and returns the report's numbers. The felt dynamics are fitted from the
+*true* external force against the vehicle's *true* acceleration and velocity while in interaction
+mode: f = M_felt a + D_felt v. (Fitting f̂ against the reference would only read back M and D.)
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from groundstation import flightlog
+from groundstation.config import Config
+
+PUSH_EPS_N = 1e-6
+SETTLE_AFTER_PUSH_S = 3.0
+HOLD_WINDOW_S = 10.0
+
+
+def read_truth(path: str | Path) -> dict[str, np.ndarray]:
+    with Path(path).open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
+
+
+def _intervals(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
+    out, start = [], None
+    for ti, f in zip(t, flag):
+        if f and start is None:
+            start = float(ti)
+        elif not f and start is not None:
+            out.append((start, float(ti)))
+            start = None
+    if start is not None:
+        out.append((start, float(t[-1])))
+    return out
+
+
+def evaluate(flight_csv: str | Path, truth_csv: str | Path, scenario: str | Path | None, cfg: Config) -> dict:
+    result = evaluate_columns(flightlog.read(flight_csv), read_truth(truth_csv), cfg)
+    result["scenario"] = str(scenario) if scenario else None
+    return result
+
+
+def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
+    """The report from columns: `log` as flightlog.read gives them, `truth` as the truth log's
+    (t_mono_s, x_m.., vx_m_s.., ax_m_s2.., fx_n.., armed), on one clock."""
+    t = np.array(log["t_s"])
+    mode = np.array(log["mode"])
+    tt = truth["t_mono_s"]
+    f_true = np.column_stack([truth["fx_n"], truth["fy_n"], truth["fz_n"]])
+    p_true = np.column_stack([truth["x_m"], truth["y_m"], truth["z_m"]])
+    v_true = np.column_stack([truth["vx_m_s"], truth["vy_m_s"], truth["vz_m_s"]])
+    a_true = np.column_stack([truth["ax_m_s2"], truth["ay_m_s2"], truth["az_m_s2"]])
+    takeoff_rows = np.flatnonzero(mode == "takeoff")
+    t0 = float(t[takeoff_rows[0]]) if takeoff_rows.size else float(t[0])
+
+    pushes = _intervals(tt, np.linalg.norm(f_true, axis=1) > PUSH_EPS_N)
+    inter = _intervals(t, mode == "interaction")
+    in_inter_truth = np.zeros(tt.shape, bool)
+    for a, b in inter:
+        in_inter_truth |= (tt >= a) & (tt <= b)
+
+    def near_push(a: float, b: float) -> bool:
+        return any(a <= pe + cfg.switching.dwell_s + SETTLE_AFTER_PUSH_S and b >= ps for ps, pe in pushes)
+
+    false_switches = sum(1 for a, b in inter if not near_push(a, b))
+    delays = []
+    for ps, pe in pushes:
+        starts = [a for a, _ in inter if ps <= a <= pe + cfg.switching.dwell_s + 1.0]
+        delays.append(round(float(starts[0] - ps), 3) if starts else None)
+
+    f_hat = np.column_stack([np.interp(tt, t, log[c]) for c in ("fx_n", "fy_n", "fz_n")])
+    plateau = np.zeros(tt.shape, bool)
+    for ps, pe in pushes:
+        plateau |= (tt >= ps + 0.5) & (tt <= pe)
+    err = np.linalg.norm(f_hat - f_true, axis=1)
+    force_rms = float(np.sqrt(np.mean(err[plateau] ** 2))) if plateau.any() else None
+
+    mass = damping = None
+    if in_inter_truth.sum() > 50:
+        # stack every axis that moved: f_i = M a_i + D v_i
+        axes = [i for i in range(3) if np.ptp(f_true[in_inter_truth, i]) > 0.1]
+        if axes:
+            A = np.vstack([np.column_stack([a_true[in_inter_truth, i], v_true[in_inter_truth, i]]) for i in axes])
+            y = np.concatenate([f_true[in_inter_truth, i] for i in axes])
+            (mass, damping), *_ = np.linalg.lstsq(A, y, rcond=None)
+            mass, damping = float(mass), float(damping)
+
+    ref = np.column_stack([np.interp(tt, t, log[c]) for c in ("xr_m", "yr_m", "zr_m")])
+    ref_v = np.column_stack([np.interp(tt, t, log[c]) for c in ("vxr_m_s", "vyr_m_s", "vzr_m_s")])
+    mode_truth = mode[np.clip(np.searchsorted(t, tt), 0, len(t) - 1)]
+    quiet = mode_truth == "position"
+    for a, b in pushes + inter:
+        quiet &= ~((tt >= a - 0.5) & (tt <= b + SETTLE_AFTER_PUSH_S))
+    hover_rms = float(np.sqrt(np.mean(np.sum((p_true[quiet] - ref[quiet]) ** 2, axis=1)))) if quiet.any() else None
+
+    drifts = []
+    for _, b in inter:
+        after = np.flatnonzero((tt > b) & (np.linalg.norm(ref_v, axis=1) < 0.01) & (mode_truth == "position"))
+        if not after.size:
+            continue
+        s = after[0]
+        window = (tt >= tt[s]) & (tt <= tt[s] + HOLD_WINDOW_S) & (mode_truth == "position")
+        for ps, _ in pushes:
+            window &= tt < ps
+        if window.sum() > 10:
+            drifts.append({"start_s": round(float(tt[s] - t0), 2), "window_s": round(float(tt[window][-1] - tt[s]), 2),
+                           "drift_m": round(float(np.max(np.linalg.norm(p_true[window] - p_true[s], axis=1))), 4)})
+
+    target = cfg.mission.takeoff_height_m
+    ground = p_true[0, 2]
+    height = ground - p_true[:, 2]
+    armed = truth["armed"]
+    hover_thrust = np.array(log["hover_thrust"])
+    m_cfg = float(np.mean(cfg.admittance.mass_kg))
+    d_cfg = float(np.mean(cfg.admittance.damping_ns_per_m))
+    return {
+        "takeoff_ok": bool(height.max() > 0.9 * target and np.any(mode == "position")),
+        "landed_ok": bool(height[-1] < 0.05 and armed[-1] == 0 and mode[-1] == "landed"),
+        "max_height_m": round(float(height.max()), 3),
+        "pushes_s": [[round(a - t0, 3), round(b - t0, 3)] for a, b in pushes],
+        "interaction_intervals": [[round(a - t0, 3), round(b - t0, 3)] for a, b in inter],
+        "switches": 2 * len(inter),
+        "false_switches": false_switches,
+        "detect_delay_s": delays,
+        "force_rms_error_n": None if force_rms is None else round(force_rms, 4),
+        "apparent_mass_kg": None if mass is None else round(mass, 4),
+        "apparent_damping_ns_per_m": None if damping is None else round(damping, 4),
+        "configured_mass_kg": m_cfg,
+        "configured_damping_ns_per_m": d_cfg,
+        "mass_error_percent": None if mass is None else round(100 * (mass - m_cfg) / m_cfg, 1),
+        "damping_error_percent": None if damping is None else round(100 * (damping - d_cfg) / d_cfg, 1),
+        "hover_rms_m": None if hover_rms is None else round(hover_rms, 4),
+        "hold_drift": drifts,
+        "hover_thrust_identified": round(float(hover_thrust[-1]), 4),
+        "feedforward": cfg.controller.feedforward,
+        "force_compensation": cfg.controller.force_compensation,
+        "flight_duration_s": round(float(t[-1] - t0), 2),
+    }
+
+
+def summary(r: dict) -> str:
+    def f(v, unit=""):
+        return "n/a" if v is None else f"{v}{unit}"
+
+    lines = [
+        f"take-off {'ok' if r['takeoff_ok'] else 'FAILED'} (max height {r['max_height_m']} m), "
+        f"landing {'ok' if r['landed_ok'] else 'FAILED'}",
+        f"pushes (s after take-off): {r['pushes_s']}",
+        f"interaction intervals:     {r['interaction_intervals']}  false switches: {r['false_switches']}",
+        f"detection delay per push:  {r['detect_delay_s']} s",
+        f"force estimate RMS error on the plateaus: {f(r['force_rms_error_n'], ' N')}",
+        f"felt mass {f(r['apparent_mass_kg'], ' kg')} (configured {r['configured_mass_kg']}, "
+        f"{f(r['mass_error_percent'], ' %')}), felt damping {f(r['apparent_damping_ns_per_m'], ' N·s/m')} "
+        f"(configured {r['configured_damping_ns_per_m']}, {f(r['damping_error_percent'], ' %')})",
+        f"hover RMS {f(r['hover_rms_m'], ' m')}, hold drift after release: "
+        + (", ".join(f"{d['drift_m']} m over {d['window_s']} s" for d in r["hold_drift"]) or "n/a"),
+        f"hover thrust identified in flight: {r['hover_thrust_identified']}",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,217 @@
+"""Asyncio wiring: mocap adapter → ControlLoop.step → vehicle link, plus the flight sequence.
+
+Every mocap frame drives one tick as soon as it arrives; a watchdog ticks at the controller rate
+when frames stop, so the setpoint stream PX4 needs for OFFBOARD never pauses. Everything the faces
+(daemon, TUI) show comes from `Runtime.snapshot()`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from typing import Callable
+
+import numpy as np
+
+from groundstation.config import Config
+from groundstation.flightlog import FlightLog
+from groundstation.link.base import VehicleLink
+from groundstation.loop import ControlLoop
+from groundstation.mocap.base import MocapAdapter
+from groundstation.types import Mode
+
+STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 wants > 2 Hz for 1 s before it accepts OFFBOARD
+LINK_LOST_S = 1.0  # silence from the vehicle (it streams telemetry at tens of Hz) that means a lost link
+
+
+class FlightError(RuntimeError):
+    """The flight sequence could not go on (no OFFBOARD, arming refused, ...)."""
+
+
+class Runtime:
+    def __init__(self, cfg: Config, link: VehicleLink, mocap: MocapAdapter,
+                 log: FlightLog | None = None, on_event: Callable[[float, str], None] | None = None):
+        self.cfg = cfg
+        self.link = link
+        self.mocap = mocap
+        self.loop = ControlLoop(cfg)
+        self.log = log
+        self.on_event = on_event
+        self._tasks: list[asyncio.Task] = []
+        self._last_tick_s = -math.inf
+        self._first_pose = asyncio.Event()
+        self._landed = asyncio.Event()
+        self._asked_px4_land = False
+        self._disarm_task: asyncio.Task | None = None
+        self._was_flying = False
+        self.ticks = 0
+
+    # ---- lifecycle --------------------------------------------------------------------------
+    async def start(self) -> None:
+        await self.mocap.start()
+        self._tasks.append(asyncio.create_task(self._pose_task()))
+        await self.link.connect()
+        self._event(f"vehicle sysid {self.cfg.vehicle.sysid} connected, mode {self.link.status.flight_mode}")
+        hover = await self.link.read_param("MPC_THR_HOVER")
+        if hover is not None and 0.05 < hover < 0.95:
+            self.loop.set_hover_thrust(time.monotonic(), hover, "MPC_THR_HOVER from the vehicle")
+            self.link.status.hover_thrust_param = hover
+        else:
+            self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
+        self._tasks.append(asyncio.create_task(self._watchdog_task()))
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._drain_events()
+        self.mocap.close()
+        self.link.close()
+        if self.log is not None:
+            self.log.close()
+
+    # ---- flight sequence --------------------------------------------------------------------
+    async def wait_for_pose(self, timeout_s: float = 5.0) -> None:
+        try:
+            await asyncio.wait_for(self._first_pose.wait(), timeout_s)
+        except asyncio.TimeoutError:
+            raise FlightError(f"no mocap pose for body {self.cfg.mocap.body_name!r} within {timeout_s:.0f} s") from None
+
+    async def takeoff(self) -> None:
+        """Stream setpoints, switch to OFFBOARD, arm, then shape the reference upwards.
+        (Offboard first, then arm: this order also works on a PX4 without GPS.)"""
+        await self.wait_for_pose()
+        await asyncio.sleep(STREAM_BEFORE_OFFBOARD_S)
+        deadline = time.monotonic() + self.cfg.mission.offboard_timeout_s
+        while not await self.link.set_offboard():
+            if time.monotonic() > deadline:
+                raise FlightError("the vehicle refused OFFBOARD")
+            await asyncio.sleep(0.5)
+        self._event("OFFBOARD accepted")
+        while not await self.link.arm():
+            if time.monotonic() > deadline:
+                raise FlightError("the vehicle refused to arm")
+            await asyncio.sleep(0.5)
+        self._event("armed")
+        self._landed.clear()
+        self._was_flying = True
+        if not self.loop.takeoff(time.monotonic()):
+            raise FlightError(f"cannot take off in mode {self.loop.mode.value}")
+
+    async def land(self, timeout_s: float = 30.0) -> bool:
+        """Land (if flying) and wait until touchdown and disarm; True when it ended on the ground."""
+        if self.loop.land(time.monotonic()):
+            self._drain_events()
+        if not self._was_flying:
+            return True
+        try:
+            await asyncio.wait_for(self._landed.wait(), timeout_s)
+        except asyncio.TimeoutError:
+            self._event(f"landing not finished after {timeout_s:.0f} s")
+            return False
+        return True
+
+    async def kill(self) -> None:
+        """Forced disarm: the motors stop wherever the vehicle is."""
+        self._event("KILL: forced disarm")
+        ok = await self.link.disarm(force=True)
+        self._event("kill acknowledged" if ok else "kill NOT acknowledged")
+        self.loop.landed_by_vehicle(time.monotonic())
+
+    # ---- the tick ---------------------------------------------------------------------------
+    async def _pose_task(self) -> None:
+        async for pose in self.mocap:
+            self._tick(pose)
+            if self.cfg.link.forward_odometry:
+                self.link.send_pose(pose)
+            self._first_pose.set()
+
+    async def _watchdog_task(self) -> None:
+        period = 1.0 / self.cfg.controller.rate_hz
+        while True:
+            await asyncio.sleep(period)
+            if time.monotonic() - self._last_tick_s > 1.5 * period:
+                self._tick(None)
+
+    def _tick(self, pose) -> None:
+        now = time.monotonic()
+        cmd = self.loop.step(pose, now, self.link.status)
+        self.link.send(cmd)
+        self._last_tick_s = now
+        self.ticks += 1
+        if self.log is not None:
+            self.log.record(self.loop.status(now), self.link.status)
+        self._supervise(now)
+        self._drain_events()
+
+    def _supervise(self, now: float) -> None:
+        """React to what the loop and the vehicle report: land requests, touchdown, disarm."""
+        loop, vehicle = self.loop, self.link.status
+        flying = loop.mode not in (Mode.IDLE, Mode.LANDED)
+        if flying and vehicle.connected and now - vehicle.last_rx_t_s > LINK_LOST_S:
+            loop.enter_failsafe(now, f"nothing heard from the vehicle for {now - vehicle.last_rx_t_s:.1f} s")
+        if loop.mode == Mode.FAILSAFE and not self._asked_px4_land:
+            self._asked_px4_land = True
+            self._spawn(self._ask_px4_land())
+        if flying and self._was_flying and vehicle.connected and not vehicle.armed \
+                and loop.mode not in (Mode.TAKEOFF,):
+            loop.landed_by_vehicle(now)
+        if loop.mode == Mode.LANDED and self._was_flying:
+            if vehicle.armed and self._disarm_task is None:
+                self._disarm_task = self._spawn(self._disarm())
+            elif not vehicle.armed:
+                self._was_flying = False
+                self._disarm_task = None
+                self._landed.set()
+
+    async def _ask_px4_land(self) -> None:
+        ok = await self.link.land()
+        self._event("AUTO.LAND accepted by the vehicle" if ok else "AUTO.LAND refused by the vehicle")
+
+    async def _disarm(self) -> None:
+        for _ in range(10):
+            if await self.link.disarm():
+                self._event("disarmed")
+                return
+            await asyncio.sleep(0.3)
+        self._event("disarm refused")
+
+    def _spawn(self, coro) -> asyncio.Task:
+        task = asyncio.create_task(coro)
+        self._tasks.append(task)
+        return task
+
+    def _event(self, text: str) -> None:
+        self.loop.events.append((time.monotonic(), text))
+        self._drain_events()
+
+    def _drain_events(self) -> None:
+        events, self.loop.events = self.loop.events, []
+        for t, text in events:
+            if self.log is not None:
+                self.log.event(t, text)
+            if self.on_event is not None:
+                self.on_event(t, text)
+
+    # ---- what the faces show ----------------------------------------------------------------
+    def snapshot(self) -> dict:
+        now = time.monotonic()
+        s = self.loop.status(now)
+        v = self.link.status
+
+        def vec(a: np.ndarray) -> list[float]:
+            return [round(float(x), 4) for x in a]
+
+        return {
+            "t": round(now, 3), "mode": s.mode.value, "armed": v.armed, "flight_mode": v.flight_mode,
+            "landed_state": v.landed_state.name.lower(), "position": vec(s.position_ned_m),
+            "velocity": vec(s.velocity_ned_m_s), "reference": vec(s.reference_ned_m),
+            "f_hat_n": vec(s.force_ned_n), "f_hat_norm_n": round(s.force_norm_n, 4),
+            "threshold_n": s.threshold_n, "dwell_elapsed_s": round(s.dwell_elapsed_s, 3),
+            "hover_thrust": round(s.hover_thrust, 4), "thrust": round(s.thrust_norm, 4),
+            "mocap_rate_hz": round(self.mocap.stats.rate_hz, 1), "pose_age_s": round(s.pose_age_s, 4),
+            "heartbeat_age_s": round(now - v.heartbeat_t_s, 3) if v.connected else None,
+            "estimator_healthy": s.estimator_healthy, "nis": round(s.nis, 3),
+            "link": dict(v.counters), "mocap": self.mocap.stats.as_dict(),
+        }

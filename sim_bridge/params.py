@@ -1,0 +1,231 @@
+"""Simulator configuration: `config/sim_vehicle.toml` loaded into frozen dataclasses.
+
+The repository file holds every default; a user file (`--config FILE`) overrides only the keys it
+names. Anything wrong (unknown key, wrong type, value out of range, missing file) raises
+`SimConfigError` with one line naming `[section] key` and the problem. Frames: world NED, body FRD.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[1] / "config" / "sim_vehicle.toml"
+
+
+class SimConfigError(ValueError):
+    """A configuration problem, as one line naming `[section] key`."""
+
+
+def _host_port_problem(value: str) -> str | None:
+    host, sep, port = value.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        return f"expected HOST:PORT with a port in 1..65535, got {value!r}"
+    return None
+
+
+def _mavlink_url_problem(value: str) -> str | None:
+    # Only UDP: the vehicle registers the pymavlink socket with the asyncio loop.
+    kind, sep, rest = value.partition(":")
+    if not sep or kind not in ("udpin", "udpout"):
+        return f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {value!r}"
+    return _host_port_problem(rest)
+
+
+def _spec(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    choices: tuple[Any, ...] | None = None,
+    check: Callable[[Any], str | None] | None = None,
+) -> Any:
+    """A dataclass field carrying its validation rule (the defaults live in the toml)."""
+    return field(metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "check": check})
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Rigid body, actuators and onboard rate loop; vectors in body FRD."""
+
+    mass_kg: float = _spec(0.0, lo_open=True)
+    inertia_kg_m2: tuple[float, float, float] = _spec(0.0, lo_open=True)
+    max_thrust_n: float = _spec(0.0, lo_open=True)
+    thrust_model_factor: float = _spec(0.0, 1.0)
+    thrust_efficiency: float = _spec(0.0, 2.0, lo_open=True)
+    motor_time_constant_s: float = _spec(0.0, lo_open=True)
+    rate_time_constant_s: float = _spec(0.0, lo_open=True)
+    gyro_bias_rad_s: tuple[float, float, float] = _spec(-1.0, 1.0)
+    drag_coefficient_n_per_m_s: float = _spec(0.0)
+    physics_rate_hz: float = _spec(500.0, 100_000.0)
+
+
+@dataclass(frozen=True)
+class MocapParams:
+    """The simulated motion-capture stream (docs/sim_mocap_protocol.md)."""
+
+    rate_hz: float = _spec(0.0, 1000.0, lo_open=True)
+    position_noise_m: float = _spec(0.0, 1.0)
+    attitude_noise_rad: float = _spec(0.0, 1.0)
+    latency_s: float = _spec(0.0, 1.0)
+    address: str = _spec(check=_host_port_problem)
+    body_name: str = _spec()
+    seed: int = _spec(0)
+
+
+@dataclass(frozen=True)
+class MavlinkParams:
+    """The vehicle's MAVLink endpoint."""
+
+    url: str = _spec(check=_mavlink_url_problem)
+    sysid: int = _spec(1, 255)
+    compid: int = _spec(1, 255)
+
+
+@dataclass(frozen=True)
+class TelemetryParams:
+    """Stream rates in Hz (0 = off)."""
+
+    attitude_hz: float = _spec(0.0, 1000.0)
+    attitude_quaternion_hz: float = _spec(0.0, 1000.0)
+    local_position_ned_hz: float = _spec(0.0, 1000.0)
+    extended_sys_state_hz: float = _spec(0.0, 1000.0)
+    sys_status_hz: float = _spec(0.0, 1000.0)
+    heartbeat_hz: float = _spec(0.0, 1000.0)
+
+
+@dataclass(frozen=True)
+class Px4Params:
+    """PX4 parameters served over the MAVLink parameter protocol, PX4 names and units."""
+
+    MPC_THR_HOVER: float = _spec(0.1, 0.8)
+    COM_OF_LOSS_T: float = _spec(0.0, 60.0)
+    COM_OBL_RC_ACT: int = _spec(choices=(4, 5))
+    COM_DISARM_LAND: float = _spec(-1.0, 20.0)
+    COM_DISARM_PRFLT: float = _spec(-1.0, 20.0)
+
+
+@dataclass(frozen=True)
+class AutopilotParams:
+    """The onboard controller flying AUTO.LAND / AUTO.LOITER, and the land detector."""
+
+    land_speed_m_s: float = _spec(0.0, 5.0, lo_open=True)
+    idle_thrust_norm: float = _spec(0.0, 0.5)
+    landed_thrust_norm: float = _spec(0.0, 0.5)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The whole configuration, one dataclass per toml section."""
+
+    vehicle: VehicleParams
+    mocap: MocapParams
+    mavlink: MavlinkParams
+    telemetry: TelemetryParams
+    px4: Px4Params
+    autopilot: AutopilotParams
+
+
+_SECTIONS: dict[str, type] = typing.get_type_hints(SimConfig)
+
+
+def _number(where: str, value: Any, want_int: bool) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (want_int and not isinstance(value, int)):
+        kind = "an integer" if want_int else "a number"
+        raise SimConfigError(f"{where}: expected {kind}, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        raise SimConfigError(f"{where}: expected a finite number, got {value!r}")
+    return value if want_int else float(value)
+
+
+def _in_range(where: str, value: Any, meta: dict[str, Any]) -> None:
+    lo, hi, choices = meta["lo"], meta["hi"], meta["choices"]
+    if choices is not None and value not in choices:
+        raise SimConfigError(f"{where}: must be one of {list(choices)}, got {value!r}")
+    if lo is not None and (value <= lo if meta["lo_open"] else value < lo):
+        raise SimConfigError(f"{where}: must be {'>' if meta['lo_open'] else '>='} {lo}, got {value!r}")
+    if hi is not None and value > hi:
+        raise SimConfigError(f"{where}: must be <= {hi}, got {value!r}")
+
+
+def validate_value(section: str, key: str, value: Any) -> Any:
+    """Check one value against its field's type and range; return it converted (float, int, tuple)."""
+    where = f"[{section}] {key}"
+    if section not in _SECTIONS:
+        raise SimConfigError(f"[{section}]: unknown section")
+    cls = _SECTIONS[section]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if key not in fields:
+        raise SimConfigError(f"{where}: unknown key")
+    hint = typing.get_type_hints(cls)[key]
+    meta = fields[key].metadata
+    if hint is str:
+        if not isinstance(value, str) or not value:
+            raise SimConfigError(f"{where}: expected a non-empty string, got {value!r}")
+        problem = meta["check"](value) if meta["check"] else None
+        if problem:
+            raise SimConfigError(f"{where}: {problem}")
+        return value
+    if typing.get_origin(hint) is tuple:
+        n = len(typing.get_args(hint))
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise SimConfigError(f"{where}: expected a list of {n} numbers, got {value!r}")
+        items = tuple(_number(where, v, want_int=False) for v in value)
+        for item in items:
+            _in_range(where, item, meta)
+        return items
+    number = _number(where, value, want_int=hint is int)
+    _in_range(where, number, meta)
+    return number
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise SimConfigError(f"config file not found: {path}") from None
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise SimConfigError(f"{path}: cannot read config: {e}") from None
+
+
+def _check_layout(data: dict[str, Any]) -> None:
+    for section, table in data.items():
+        if section not in _SECTIONS:
+            raise SimConfigError(f"[{section}]: unknown section")
+        if not isinstance(table, dict):
+            raise SimConfigError(f"[{section}]: expected a table, got {table!r}")
+        for key, value in table.items():
+            validate_value(section, key, value)
+
+
+def load_config(user_path: str | Path | None = None, defaults_path: Path = DEFAULT_CONFIG_PATH) -> SimConfig:
+    """Load the repository defaults, then apply the keys named in `user_path` (if given)."""
+    merged = _read_toml(defaults_path)
+    _check_layout(merged)
+    if user_path is not None:
+        user = _read_toml(Path(user_path))
+        _check_layout(user)
+        for section, table in user.items():
+            merged.setdefault(section, {}).update(table)
+    sections = {}
+    for section, cls in _SECTIONS.items():
+        table = merged.get(section, {})
+        values = {}
+        for f in dataclasses.fields(cls):
+            if f.name not in table:
+                raise SimConfigError(f"[{section}] {f.name}: missing in {defaults_path}")
+            values[f.name] = validate_value(section, f.name, table[f.name])
+        sections[section] = cls(**values)
+    return SimConfig(**sections)
+
+
+def override(config: SimConfig, section: str, key: str, value: Any) -> SimConfig:
+    """Return `config` with one validated value replaced (command-line options use this)."""
+    checked = validate_value(section, key, value)
+    return dataclasses.replace(config, **{section: dataclasses.replace(getattr(config, section), **{key: checked})})

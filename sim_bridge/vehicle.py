@@ -1,0 +1,457 @@
+"""The simulated PX4 vehicle on the network: a MAVLink 2 endpoint (pymavlink, UDP) and the mocap stream.
+
+Runs on asyncio: the pymavlink socket is registered with `loop.add_reader`, a physics task advances
+the `Simulation` by wall-clock time in fixed steps, a telemetry task sends the streams at their
+rates, and mocap frames leave at capture time + latency. Malformed input is counted and dropped,
+never fatal. Simulation time 0 is `start()`; `t_mono = mono0 + t_sim`, `t_unix = unix0 + t_sim`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import socket
+import struct
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+# mavutil picks MAVLink 1 or 2 when it is imported, from this variable.
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # someone imported mavutil before us
+    mavutil.set_dialect(mavutil.current_dialect)
+mavlink = mavutil.mavlink
+
+from sim_bridge.mocap import MocapFrame, pack_mocap_datagram  # noqa: E402
+from sim_bridge.params import SimConfig, SimConfigError, validate_value  # noqa: E402
+from sim_bridge.scenario import Scenario  # noqa: E402
+from sim_bridge.simulation import Simulation  # noqa: E402
+from sim_bridge.truthlog import TruthLog  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+PHYSICS_TASK_PERIOD_S = 0.002
+MAX_MESSAGES_PER_WAKEUP = 500
+MAX_TELEMETRY_SLEEP_S = 0.05  # so a changed message interval takes effect quickly
+# PX4 v1.16.0 release, encoded as PX4 does: major << 24 | minor << 16 | patch << 8 | type (255 = release).
+FLIGHT_SW_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | 255
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+)
+# Home as in PX4 SIH (Zurich); the local origin (0, 0, 0) NED is home.
+HOME_LAT_DEG_E7, HOME_LON_DEG_E7, HOME_ALT_MM = 473977420, 85455940, 488000
+SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+)
+STREAM_RATE_KEYS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: "heartbeat_hz",
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: "attitude_hz",
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "attitude_quaternion_hz",
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "local_position_ned_hz",
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "extended_sys_state_hz",
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: "sys_status_hz",
+}
+# PX4 answers these two commands whatever the target component, and also when sent to system 0.
+BROADCAST_COMMANDS = (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
+
+
+def encode_param_value(value: float | int, param_type: int) -> float:
+    """PX4 encodes params bytewise: an INT32's four bytes are sent as the float's four bytes."""
+    if param_type == mavlink.MAV_PARAM_TYPE_INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_param_value(wire_value: float, param_type: int) -> float | int:
+    """Inverse of encode_param_value."""
+    if param_type == mavlink.MAV_PARAM_TYPE_INT32:
+        return struct.unpack("<i", struct.pack("<f", wire_value))[0]
+    return float(wire_value)
+
+
+@dataclass(frozen=True)
+class ExternalVision:
+    """The last ODOMETRY from the ground station: stored and counted, not fused (the EKF is truth)."""
+
+    t_sim_s: float
+    frame_id: int
+    position_ned_m: tuple[float, float, float]
+    quat_wxyz: tuple[float, float, float, float]
+    estimator_type: int
+
+
+class SimVehicle:
+    """A simulated PX4 quadrotor on MAVLink 2 / UDP, streaming mocap of its true pose."""
+
+    def __init__(self, config: SimConfig, scenario: Scenario | None = None, truth_log_path: str | Path | None = None) -> None:
+        self.config = config
+        self.sysid = config.mavlink.sysid
+        self.compid = config.mavlink.compid
+        self.sim = Simulation(config, scenario, mocap_sink=self._on_mocap_frame)
+        self.stats: dict[str, int] = dict.fromkeys(
+            (
+                "messages_received",
+                "bad_packets",
+                "foreign_sysid_packets",
+                "setpoints_received",
+                "odometry_received",
+                "commands_received",
+                "gcs_heartbeats",
+                "handler_errors",
+                "mocap_sent",
+                "mocap_send_errors",
+            ),
+            0,
+        )
+        self.external_vision: ExternalVision | None = None
+        self._truth_log_path = truth_log_path
+        self._truth_log: TruthLog | None = None
+        self._param_names = list(self.sim.autopilot.px4)
+        self._intervals_s = {msg_id: self._default_interval_s(msg_id) for msg_id in STREAM_RATE_KEYS}
+        self._next_send_s: dict[int, float] = {}
+        self._conn: Any = None
+        self._mocap_sock: socket.socket | None = None
+        self._mocap_addr: tuple[str, int] | None = None
+        self._tasks: list[asyncio.Task] = []
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._mono0_s = 0.0
+        self._unix0_s = 0.0
+
+    # --- lifecycle ----------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Open the sockets and start the physics and telemetry tasks; t_sim = 0 now."""
+        self._loop = asyncio.get_running_loop()
+        self._mono0_s, self._unix0_s = time.monotonic(), time.time()
+        if self._truth_log_path is not None:
+            self._truth_log = TruthLog(self._truth_log_path, self._mono0_s)
+            self.sim.truth_sink = self._truth_log.write
+        self._conn = mavutil.mavlink_connection(self.config.mavlink.url, source_system=self.sysid, source_component=self.compid)
+        host, _, port = self.config.mocap.address.rpartition(":")
+        self._mocap_addr = (host, int(port))
+        self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._mocap_sock.setblocking(False)
+        self._send_heartbeat()  # binds a udpout socket, so replies can reach us
+        self._loop.add_reader(self._conn.port.fileno(), self._on_readable)
+        now = self._loop.time()
+        self._next_send_s = dict.fromkeys(STREAM_RATE_KEYS, now)
+        self._next_send_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = now + (self._intervals_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] or 0.0)
+        self._tasks = [asyncio.create_task(self._physics_task()), asyncio.create_task(self._telemetry_task())]
+
+    async def stop(self) -> None:
+        """Stop the tasks, close the sockets and the truth log."""
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks = []
+        if self._conn is not None:
+            self._loop.remove_reader(self._conn.port.fileno())
+            self._conn.close()
+            self._conn = None
+        if self._mocap_sock is not None:
+            self._mocap_sock.close()
+            self._mocap_sock = None
+        if self._truth_log is not None:
+            self._truth_log.close()
+            self._truth_log = None
+            self.sim.truth_sink = None
+
+    async def __aenter__(self) -> SimVehicle:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """(host, port) of the vehicle's MAVLink socket, for sending to it directly."""
+        return self._conn.port.getsockname()
+
+    def set_manual_force(self, force_ned_n: Any) -> None:
+        """A hand pushing the vehicle (world NED, N), added to the scenario until changed."""
+        self._sync()
+        self.sim.set_manual_force(force_ned_n)
+
+    # --- time ---------------------------------------------------------------------------------
+    def _sync(self) -> None:
+        """Bring the simulation up to the wall clock."""
+        self.sim.advance_to(time.monotonic() - self._mono0_s)
+
+    async def _physics_task(self) -> None:
+        while True:
+            self._sync()
+            await asyncio.sleep(PHYSICS_TASK_PERIOD_S)
+
+    # --- mocap --------------------------------------------------------------------------------
+    def _on_mocap_frame(self, frame: MocapFrame) -> None:
+        delay_s = self._mono0_s + frame.send_t_s - time.monotonic()
+        self._loop.call_at(self._loop.time() + delay_s, self._send_mocap, frame)
+
+    def _send_mocap(self, frame: MocapFrame) -> None:
+        if self._mocap_sock is None:
+            return
+        datagram = pack_mocap_datagram(frame, self._unix0_s + frame.capture_t_s, self.config.mocap.body_name)
+        try:
+            self._mocap_sock.sendto(datagram, self._mocap_addr)
+            self.stats["mocap_sent"] += 1
+        except OSError:
+            self.stats["mocap_send_errors"] += 1  # nobody listening yet is normal for a mocap system
+
+    # --- receiving ----------------------------------------------------------------------------
+    def _on_readable(self) -> None:
+        self._sync()
+        for _ in range(MAX_MESSAGES_PER_WAKEUP):
+            try:
+                msg = self._conn.recv_msg()
+            except Exception:  # pymavlink raises on some garbage even with robust parsing
+                self.stats["bad_packets"] += 1
+                continue
+            if msg is None:
+                self._discard_partial_frame()
+                return
+            try:
+                self._handle(msg)
+            except Exception:
+                self.stats["handler_errors"] += 1
+                log.exception("error handling %s", msg)
+
+    def _discard_partial_frame(self) -> None:
+        """Drop the bytes of an unfinished frame once the socket is drained.
+
+        pymavlink parses UDP as one byte stream; a datagram cut short (or a stray start byte) would
+        otherwise swallow the start of the next, valid datagrams. A UDP sender never splits a frame
+        across datagrams, so leftover bytes here are garbage.
+        """
+        parser = self._conn.mav
+        if parser.buf_len() > 0:
+            self.stats["bad_packets"] += 1
+            parser.buf = bytearray()
+            parser.buf_index = 0
+            parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+
+    def _handle(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.stats["bad_packets"] += 1
+            return
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+            return  # our own packets, looped back
+        self.stats["messages_received"] += 1
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        if handler is not None:
+            handler(msg)
+
+    def _targets_me(self, msg: Any, any_system: bool = False, any_component: bool = False) -> bool:
+        system_ok = msg.target_system == self.sysid or (any_system and msg.target_system == 0)
+        component_ok = any_component or msg.target_component in (self.compid, 0)
+        if msg.target_system not in (0, self.sysid):
+            self.stats["foreign_sysid_packets"] += 1
+        return system_ok and component_ok
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        self.stats["gcs_heartbeats"] += 1
+
+    def _on_set_attitude_target(self, msg: Any) -> None:
+        if not self._targets_me(msg, any_system=True):
+            return
+        self.stats["setpoints_received"] += 1
+        mask = msg.type_mask
+        # Bits 1/2/4 ignore a body rate, 64 the thrust; the attitude quaternion is not flown.
+        rates = (
+            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE else msg.body_roll_rate,
+            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE else msg.body_pitch_rate,
+            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE else msg.body_yaw_rate,
+        )
+        thrust = None if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else msg.thrust
+        self.sim.on_setpoint(thrust, rates)
+
+    def _on_odometry(self, msg: Any) -> None:
+        self.stats["odometry_received"] += 1
+        self.external_vision = ExternalVision(
+            t_sim_s=self.sim.t_s,
+            frame_id=msg.frame_id,
+            position_ned_m=(msg.x, msg.y, msg.z),
+            quat_wxyz=tuple(msg.q),
+            estimator_type=msg.estimator_type,
+        )
+
+    def _on_ping(self, msg: Any) -> None:
+        # A ping to system 0 / component 0 is a request; one addressed to us answers our own.
+        if msg.target_system == 0 and msg.target_component == 0:
+            self._conn.mav.ping_send(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
+
+    # --- commands -----------------------------------------------------------------------------
+    def _on_command_long(self, msg: Any) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(msg, params)
+
+    def _on_command_int(self, msg: Any) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(msg, params)
+
+    def _command(self, msg: Any, params: tuple[float, ...]) -> None:
+        broadcast = msg.command in BROADCAST_COMMANDS
+        if not self._targets_me(msg, any_system=broadcast, any_component=broadcast):
+            return
+        self.stats["commands_received"] += 1
+        result = self.sim.command(msg.command, params)
+        if result is None:
+            result = self._vehicle_command(msg.command, params)
+        self._conn.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _vehicle_command(self, command: int, params: tuple[float, ...]) -> int:
+        """Commands the MAVLink module answers itself (PX4 sends the message, then the ACK)."""
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_message_interval(int(params[0]), params[1])
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            return mavlink.MAV_RESULT_ACCEPTED if self._send_message(int(params[0])) else mavlink.MAV_RESULT_DENIED
+        if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send_autopilot_version()
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def _default_interval_s(self, msg_id: int) -> float | None:
+        rate_hz = getattr(self.config.telemetry, STREAM_RATE_KEYS[msg_id])
+        return 1.0 / rate_hz if rate_hz > 0.0 else None
+
+    def _set_message_interval(self, msg_id: int, interval_us: float) -> int:
+        if msg_id not in STREAM_RATE_KEYS:
+            return mavlink.MAV_RESULT_DENIED
+        if interval_us < 0:
+            self._intervals_s[msg_id] = None
+        elif interval_us == 0:
+            self._intervals_s[msg_id] = self._default_interval_s(msg_id)
+        else:
+            self._intervals_s[msg_id] = interval_us * 1e-6
+        self._next_send_s[msg_id] = self._loop.time()
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # --- parameters ---------------------------------------------------------------------------
+    def _param_type(self, name: str) -> int:
+        is_int = isinstance(self.sim.autopilot.get_param(name), int)
+        return mavlink.MAV_PARAM_TYPE_INT32 if is_int else mavlink.MAV_PARAM_TYPE_REAL32
+
+    def _send_param(self, name: str) -> None:
+        param_type = self._param_type(name)
+        value = encode_param_value(self.sim.autopilot.get_param(name), param_type)
+        self._conn.mav.param_value_send(name.encode(), value, param_type, len(self._param_names), self._param_names.index(name))
+
+    def _on_param_request_list(self, msg: Any) -> None:
+        if self._targets_me(msg):
+            for name in self._param_names:
+                self._send_param(name)
+
+    def _on_param_request_read(self, msg: Any) -> None:
+        if not self._targets_me(msg):
+            return
+        if msg.param_index >= 0:
+            if msg.param_index < len(self._param_names):
+                self._send_param(self._param_names[msg.param_index])
+        elif msg.param_id in self._param_names:
+            self._send_param(msg.param_id)  # like PX4, an unknown name gets no answer
+
+    def _on_param_set(self, msg: Any) -> None:
+        if not self._targets_me(msg):
+            return
+        name = msg.param_id
+        if name not in self._param_names:
+            self._status_text(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param: {name}")
+            return
+        try:
+            value = validate_value("px4", name, decode_param_value(msg.param_value, self._param_type(name)))
+            self.sim.autopilot.set_param(name, value)
+        except SimConfigError as e:
+            self._status_text(mavlink.MAV_SEVERITY_WARNING, str(e))
+        self._send_param(name)  # the echo confirms the value now in force
+
+    def _status_text(self, severity: int, text: str) -> None:
+        self._conn.mav.statustext_send(severity, text.encode()[:50])
+
+    # --- sending ------------------------------------------------------------------------------
+    async def _telemetry_task(self) -> None:
+        while True:
+            self._sync()
+            now = self._loop.time()
+            wake = now + MAX_TELEMETRY_SLEEP_S
+            for msg_id, interval_s in self._intervals_s.items():
+                if interval_s is None:
+                    continue
+                if now >= self._next_send_s[msg_id]:
+                    self._send_message(msg_id)
+                    # Keep the phase (no drift), but never try to catch up a backlog.
+                    self._next_send_s[msg_id] = max(self._next_send_s[msg_id] + interval_s, now)
+                wake = min(wake, self._next_send_s[msg_id])
+            await asyncio.sleep(max(wake - self._loop.time(), 0.0))
+
+    def _send_message(self, msg_id: int) -> bool:
+        """Send one message by id; False if this vehicle does not have it."""
+        senders = {
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._send_attitude_quaternion,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_local_position_ned,
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_extended_sys_state,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._send_home_position,
+        }
+        sender = senders.get(msg_id)
+        if sender is None:
+            return False
+        sender()
+        return True
+
+    def _time_boot_ms(self) -> int:
+        return int(self.sim.t_s * 1000.0) & 0xFFFFFFFF
+
+    def _send_heartbeat(self) -> None:
+        autopilot = self.sim.autopilot
+        base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if autopilot.armed:
+            base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        self._conn.mav.heartbeat_send(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode, autopilot.custom_mode, autopilot.system_status
+        )
+
+    def _send_attitude(self) -> None:
+        # The EKF's attitude and bias-corrected rates: the true ones here.
+        yaw, pitch, roll = self.sim.quad.attitude.as_euler("ZYX")
+        p, q, r = self.sim.quad.rate_frd_rad_s
+        self._conn.mav.attitude_send(self._time_boot_ms(), roll, pitch, yaw, p, q, r)
+
+    def _send_attitude_quaternion(self) -> None:
+        x, y, z, w = self.sim.quad.attitude.as_quat(canonical=True)
+        p, q, r = self.sim.quad.rate_frd_rad_s
+        self._conn.mav.attitude_quaternion_send(self._time_boot_ms(), w, x, y, z, p, q, r)
+
+    def _send_local_position_ned(self) -> None:
+        x, y, z = self.sim.quad.position_ned_m
+        vx, vy, vz = self.sim.quad.velocity_ned_m_s
+        self._conn.mav.local_position_ned_send(self._time_boot_ms(), x, y, z, vx, vy, vz)
+
+    def _send_extended_sys_state(self) -> None:
+        # PX4 reports vtol_state UNDEFINED for a vehicle that is not a VTOL.
+        self._conn.mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, self.sim.autopilot.landed_state)
+
+    def _send_sys_status(self) -> None:
+        self._conn.mav.sys_status_send(SENSORS, SENSORS, SENSORS, 250, 16200, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def _send_autopilot_version(self) -> None:
+        self._conn.mav.autopilot_version_send(
+            CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, bytes(8), bytes(8), bytes(8), 0, 0, self.sysid
+        )
+
+    def _send_home_position(self) -> None:
+        self._conn.mav.home_position_send(
+            HOME_LAT_DEG_E7, HOME_LON_DEG_E7, HOME_ALT_MM, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0
+        )

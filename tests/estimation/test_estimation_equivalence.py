@@ -1,0 +1,55 @@
+"""ForceEstimator (batched) against StockUKF (filterpy's UnscentedKalmanFilter, per sigma point)."""
+
+import numpy as np
+
+from groundstation import frames
+from groundstation.estimation import ForceEstimator, StockUKF
+from groundstation.estimation.layout import ATT
+from quadrotor_truth import Quadrotor
+
+RTOL = 1e-9
+
+
+def _assert_same(fast, stock):
+    a, b = fast.state(), stock.state()
+    P_a, P_b = fast.covariance, stock.covariance
+    sigma = np.sqrt(np.diag(P_b))
+    # relative to each state's own scale (its σ), so states of very different units all count
+    for name in ("position_ned_m", "velocity_ned_m_s", "rates_frd_rad_s", "force_ned_n", "torque_frd_nm"):
+        va, vb = getattr(a, name), getattr(b, name)
+        assert np.all(np.abs(va - vb) <= RTOL * (np.abs(vb) + 1e-3)), name
+    assert np.all(np.abs(a.q_frd_to_ned - b.q_frd_to_ned) <= RTOL)
+    assert np.max(np.abs(P_a - P_b) / np.outer(sigma, sigma)) <= RTOL
+    return sigma
+
+
+def test_batched_filter_matches_filterpy_reference(cfg):
+    rng = np.random.default_rng(11)
+    vehicle = Quadrotor.from_config(cfg.vehicle)
+    fast, stock = ForceEstimator(cfg.vehicle, cfg.estimator), StockUKF(cfg.vehicle, cfg.estimator)
+    first = vehicle.pose(0.0, rng, 1e-3, 0.01)
+    fast.initialize(first)
+    stock.initialize(first)
+    t_s, yaw_turned_rad = 0.0, 0.0
+    for k in range(250):
+        dt_s = rng.uniform(0.004, 0.02)  # irregular mocap timing
+        thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
+        rates = rng.normal(0.0, 1.0, 3) + np.array([0.0, 0.0, 3.0])  # keeps turning through ±π in yaw
+        if k % 40 == 0:
+            vehicle.force_ned_n = rng.normal(0.0, 1.0, 3)
+            vehicle.torque_frd_nm = rng.normal(0.0, 0.01, 3)
+        vehicle.step(dt_s, thrust, rates, substeps=1)
+        t_s += dt_s
+        yaw_turned_rad += 3.0 * dt_s
+        for f in (fast, stock):
+            f.predict(t_s, thrust, rates)
+        _assert_same(fast, stock)
+        pose = vehicle.pose(t_s, rng, 1e-3, 0.01)
+        r_fast, r_stock = fast.update(pose), stock.update(pose)
+        np.testing.assert_allclose(r_fast.innovation, r_stock.innovation, rtol=1e-6, atol=1e-12)
+        assert abs(r_fast.nis - r_stock.nis) <= 1e-6 * r_stock.nis
+        _assert_same(fast, stock)
+        ahead_fast, ahead_stock = fast.predicted(t_s + 0.01), stock.predicted(t_s + 0.01)
+        np.testing.assert_allclose(ahead_fast.position_ned_m, ahead_stock.position_ned_m, rtol=RTOL, atol=1e-12)
+    assert yaw_turned_rad > 2 * np.pi  # the run crossed ±π in yaw, so every reset was exercised there
+    assert np.all(fast._x[ATT] == 0.0)  # after an update the error state is folded into q_ref

@@ -1,0 +1,125 @@
+"""Fly the ground station's ControlLoop against sim_bridge's physics on one injected clock.
+
+No sockets and faster than real time: this is how the tests measure long flights (60 s hover,
+felt mass and damping) in seconds. The MAVLink path itself is exercised by the end-to-end tests
+with separate processes; here the autopilot is taken as armed in OFFBOARD once take-off starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groundstation.config import Config
+from groundstation.loop import ControlLoop
+from groundstation.report import evaluate_columns
+from groundstation.types import LandedState, Mode, Pose, VehicleStatus
+from sim_bridge.dynamics import Quadrotor
+from sim_bridge.mocap import MocapModel
+from sim_bridge.params import SimConfig
+from sim_bridge.scenario import Scenario, ScenarioClock
+
+
+@dataclass
+class Trace:
+    t_s: list = field(default_factory=list)
+    mode: list = field(default_factory=list)
+    p_true: list = field(default_factory=list)
+    v_true: list = field(default_factory=list)
+    a_true: list = field(default_factory=list)
+    f_true: list = field(default_factory=list)
+    f_hat: list = field(default_factory=list)
+    ref: list = field(default_factory=list)
+    ref_v: list = field(default_factory=list)
+    thrust: list = field(default_factory=list)
+    hover_thrust: list = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.array(v) for k, v in dataclasses.asdict(self).items()}
+
+    def report_columns(self) -> tuple[dict, dict]:
+        """(flight-log columns, truth columns) as groundstation.report.evaluate_columns wants them."""
+        a = self.arrays()
+        log = {"t_s": a["t_s"], "mode": a["mode"], "hover_thrust": a["hover_thrust"]}
+        truth = {"t_mono_s": a["t_s"], "armed": (a["mode"] != "landed") & (a["mode"] != "idle")}
+        for i, ax in enumerate("xyz"):
+            log[f"f{ax}_n"] = a["f_hat"][:, i]
+            log[f"{ax}r_m"] = a["ref"][:, i]
+            log[f"v{ax}r_m_s"] = a["ref_v"][:, i]
+            truth[f"{ax}_m"] = a["p_true"][:, i]
+            truth[f"v{ax}_m_s"] = a["v_true"][:, i]
+            truth[f"a{ax}_m_s2"] = a["a_true"][:, i]
+            truth[f"f{ax}_n"] = a["f_true"][:, i]
+        return log, truth
+
+
+class Lockstep:
+    def __init__(self, cfg: Config, sim: SimConfig, scenario: Scenario | None = None):
+        self.cfg = cfg
+        self.quad = Quadrotor(sim.vehicle)
+        self.mocap = MocapModel(sim.mocap)
+        self.latency_s = sim.mocap.latency_s
+        self.loop = ControlLoop(cfg)
+        self.loop.set_hover_thrust(0.0, sim.px4.MPC_THR_HOVER, "MPC_THR_HOVER")
+        self.scenario = scenario
+        self.clock = ScenarioClock(scenario.time_reference if scenario else "start")
+        self.vehicle = VehicleStatus(connected=True, armed=True, flight_mode="OFFBOARD",
+                                     landed_state=LandedState.ON_GROUND)
+        self.t_s = 0.0
+        self._pending: list[tuple[float, Pose]] = []
+        self.trace = Trace()
+        self.manual_force_ned_n = np.zeros(3)
+
+    def run_until(self, t_end_s: float, stop=None) -> None:
+        """Advance to t_end (or until stop(self) is true), ticking the loop on every mocap frame."""
+        while self.t_s < t_end_s - 1e-12:
+            self.quad.step()
+            self.t_s = self.quad.t_s
+            scen_t = self.clock.update(self.t_s, True, -self.quad.position_ned_m[2])
+            force, torque = self.scenario.force_at(scen_t) if self.scenario else (np.zeros(3), np.zeros(3))
+            self.quad.set_external(force + self.manual_force_ned_n, torque)
+            if self.mocap.due(self.t_s):
+                frame = self.mocap.capture(self.t_s, self.quad.position_ned_m, self.quad.r_frd_to_ned)
+                pose = Pose(frame.capture_t_s, np.array(frame.position_ned_m), np.array(frame.quat_wxyz), "quad1")
+                self._pending.append((frame.send_t_s, pose))
+            while self._pending and self._pending[0][0] <= self.t_s + 1e-9:
+                _, pose = self._pending.pop(0)
+                self._tick(pose, force + self.manual_force_ned_n)
+            if stop is not None and stop(self):
+                return
+
+    def _tick(self, pose: Pose, force_true: np.ndarray) -> None:
+        self.vehicle.landed_state = LandedState.ON_GROUND if self.quad.on_ground else LandedState.IN_AIR
+        cmd = self.loop.step(pose, self.t_s, self.vehicle)
+        armed = self.loop.mode not in (Mode.IDLE, Mode.LANDED)
+        self.quad.set_command(cmd.thrust_norm, cmd.rates_frd_rad_s if armed else None)
+        s = self.loop.status(self.t_s)
+        tr = self.trace
+        tr.t_s.append(self.t_s)
+        tr.mode.append(s.mode.value)
+        tr.p_true.append(self.quad.position_ned_m.copy())
+        tr.v_true.append(self.quad.velocity_ned_m_s.copy())
+        tr.a_true.append(self.quad.accel_ned_m_s2.copy())
+        tr.f_true.append(force_true.copy())
+        tr.f_hat.append(s.force_ned_n)
+        tr.ref.append(s.reference_ned_m)
+        tr.ref_v.append(s.reference_velocity_ned_m_s)
+        tr.thrust.append(cmd.thrust_norm)
+        tr.hover_thrust.append(s.hover_thrust)
+
+    def report(self) -> dict:
+        return evaluate_columns(*self.trace.report_columns(), self.cfg)
+
+    def land(self, timeout_s: float = 20.0) -> None:
+        assert self.loop.land(self.t_s)
+        self.run_until(self.t_s + timeout_s, stop=lambda s: s.loop.mode == Mode.LANDED)
+
+    def take_off_and_settle(self, timeout_s: float = 20.0) -> float:
+        """Start on the ground, take off, calibrate; returns the time POSITION mode was reached."""
+        self.run_until(self.t_s + 0.5)
+        assert self.loop.takeoff(self.t_s)
+        self.run_until(self.t_s + timeout_s, stop=lambda s: s.loop.mode == Mode.POSITION)
+        assert self.loop.mode == Mode.POSITION, f"stuck in {self.loop.mode}"
+        return self.t_s

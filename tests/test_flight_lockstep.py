@@ -1,0 +1,94 @@
+"""The control loop flying the simulator's physics on an injected clock: the issue's numbers."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from groundstation import config
+from lockstep import Lockstep
+from sim_bridge.params import load_config
+from sim_bridge.scenario import Scenario
+
+CFG = config.load()
+
+
+def fly(scenario: str, cfg=CFG, sim=None, extra_s: float = 0.0):
+    ls = Lockstep(cfg, sim or load_config(), Scenario.load(scenario))
+    ls.take_off_and_settle()
+    ls.run_until(ls.clock.origin_s + ls.scenario.end_s + extra_s)
+    ls.land()
+    return ls, ls.report()
+
+
+@pytest.fixture(scope="module")
+def push_flight():
+    return fly("push_x")
+
+
+def test_take_off_hover_land(push_flight):
+    ls, r = push_flight
+    assert r["takeoff_ok"] and r["landed_ok"]
+    assert r["max_height_m"] == pytest.approx(1.0, abs=0.06)
+    modes = [m for i, m in enumerate(ls.trace.mode) if i == 0 or ls.trace.mode[i - 1] != m]
+    assert modes[:4] == ["idle", "takeoff", "calibrating", "position"]
+    assert modes[-2:] == ["landing", "landed"]
+
+
+def test_hover_thrust_is_identified(push_flight):
+    ls, r = push_flight
+    from sim_bridge.dynamics import true_hover_thrust_norm
+
+    assert r["hover_thrust_identified"] == pytest.approx(true_hover_thrust_norm(load_config().vehicle), abs=0.002)
+
+
+def test_one_newton_push(push_flight):
+    _, r = push_flight
+    assert r["false_switches"] == 0
+    assert len(r["interaction_intervals"]) == 1
+    (delay,) = r["detect_delay_s"]
+    assert delay <= CFG.switching.dwell_s + 0.2
+    assert r["force_rms_error_n"] < 0.1
+    assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
+    assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.2)
+
+
+def test_holds_after_release(push_flight):
+    _, r = push_flight
+    (push,) = r["pushes_s"]
+    (inter,) = r["interaction_intervals"]
+    assert inter[1] > push[1]  # left interaction after the release...
+    assert inter[1] - push[1] < 3.0  # ...soon after it
+    (hold,) = r["hold_drift"]
+    assert hold["window_s"] >= 5.0
+    assert hold["drift_m"] < 0.05
+
+
+def test_sixty_seconds_of_hover_without_a_switch():
+    ls, r = fly("hover")
+    assert r["interaction_intervals"] == []
+    assert r["hover_rms_m"] < 0.02
+
+
+def test_another_vehicle_heavier_with_a_quadratic_thrust_curve():
+    """Nothing here is tuned to the default simulator: a 1.6 kg vehicle with a quadratic thrust
+    curve, lower efficiency and a wrong MPC_THR_HOVER still hovers, is pushed and holds."""
+    sim = load_config()
+    sim = dataclasses.replace(sim, vehicle=dataclasses.replace(
+        sim.vehicle, mass_kg=1.6, inertia_kg_m2=(0.04, 0.045, 0.07), thrust_model_factor=0.4,
+        thrust_efficiency=0.9, max_thrust_n=32.0, rate_time_constant_s=0.04))
+    cfg = CFG.replace("vehicle", mass_kg=1.6, inertia_kg_m2=[0.04, 0.045, 0.07])
+    ls, r = fly("push_x", cfg=cfg, sim=sim)
+    assert r["takeoff_ok"] and r["landed_ok"]
+    assert r["false_switches"] == 0 and len(r["interaction_intervals"]) == 1
+    assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
+    assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.2)
+    assert abs(r["hover_thrust_identified"] - 0.5) > 0.05  # the vehicle's own hint was wrong
+
+
+def test_feedforward_and_compensation_make_the_felt_dynamics_closer():
+    plain = CFG.replace("controller", feedforward=False, force_compensation=False)
+    _, r_plain = fly("push_x", cfg=plain)
+    _, r_full = fly("push_x")
+    err = lambda r: abs(r["apparent_mass_kg"] - 0.5) + abs(r["apparent_damping_ns_per_m"] - 0.5)  # noqa: E731
+    assert err(r_full) < err(r_plain)
