@@ -37,6 +37,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--mocap-port", type=int, default=15010, metavar="PORT")
     m.add_argument("--duration", type=float, metavar="S", help="land after S seconds (default: scenario length)")
     m.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
+    a = sub.add_parser("analyze", help="near-hover analysis (paper Section III): eigenvalues and separation")
+    _common(a)
+    from groundstation.analysis import cli as analysis_cli
+
+    analysis_cli.add_arguments(a)
     return parser
 
 
@@ -50,6 +55,10 @@ def main(argv: list[str] | None = None) -> int:
             opts = daemon.DaemonOptions(vehicle_url=args.vehicle, mocap=args.mocap, takeoff=not args.no_takeoff,
                                         duration_s=args.duration, json_status=args.json)
             return asyncio.run(daemon.run(cfg, opts))
+        if args.command == "analyze":
+            from groundstation.analysis import cli as analysis_cli
+
+            return analysis_cli.run(args, cfg)
         if args.command == "demo":
             from groundstation import demo
 

@@ -94,6 +94,7 @@ class ControlLoop:
         self.admittance_enabled = True
         self.events: list[tuple[float, str]] = []  # (t_s, text); the runtime drains and logs them
         self.hover_thrust = cfg.vehicle.hover_thrust
+        self._torque_to_rate = cfg.vehicle.rate_time_constant_s / np.asarray(cfg.vehicle.inertia_kg_m2)
         self.force_offset_ned_n = np.zeros(3)
         self._history = CommandHistory()
         self._est_t_s: float | None = None
@@ -201,9 +202,10 @@ class ControlLoop:
         self._advance_mission(now_s, dt, st, force, vehicle)
         compensate = self.mode in (Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
             and height >= GROUND_CLEARANCE_M
+        torque_rate = self._torque_to_rate * est.torque_frd_nm if compensate else None
         out = self.controller.update(
             self.admittance.reference(self._yaw), st.position_ned_m, st.velocity_ned_m_s,
-            st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg)
+            st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)
         self._tilt = out.tilt_rad
         thrust = out.thrust_m_s2 * self.hover_thrust / frames.GRAVITY_M_S2
         thrust = min(max(thrust, self.cfg.controller.thrust_min), self.cfg.controller.thrust_max)

@@ -19,6 +19,7 @@ from groundstation.config import Config
 PUSH_EPS_N = 1e-6
 SETTLE_AFTER_PUSH_S = 3.0
 HOLD_WINDOW_S = 10.0
+PLATEAU_FRACTION = 0.98
 
 
 def read_truth(path: str | Path) -> dict[str, np.ndarray]:
@@ -76,8 +77,11 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
 
     f_hat = np.column_stack([np.interp(tt, t, log[c]) for c in ("fx_n", "fy_n", "fz_n")])
     plateau = np.zeros(tt.shape, bool)
+    f_norm = np.linalg.norm(f_true, axis=1)
     for ps, pe in pushes:
-        plateau |= (tt >= ps + 0.5) & (tt <= pe)
+        during = (tt >= ps) & (tt <= pe)
+        # the plateau: 0.5 s after onset, and not on the ramp down at the end
+        plateau |= during & (tt >= ps + 0.5) & (f_norm >= PLATEAU_FRACTION * f_norm[during].max())
     err = np.linalg.norm(f_hat - f_true, axis=1)
     force_rms = float(np.sqrt(np.mean(err[plateau] ** 2))) if plateau.any() else None
 

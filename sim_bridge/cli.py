@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import signal
 import sys
 
@@ -56,10 +57,8 @@ async def _run(config: SimConfig, scenario: Scenario | None, truth_log: str | No
             f"mocap=udp://{config.mocap.address} body={config.mocap.body_name} scenario={scenario_text}",
             flush=True,
         )
-        try:
+        with contextlib.suppress(TimeoutError):  # --duration is over
             await asyncio.wait_for(stop.wait(), timeout=duration_s)
-        except TimeoutError:
-            pass
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -193,10 +193,7 @@ class Quadrotor:
         lag = self._lag_gain
 
         # Actuators: commanded thrust and rate-loop torque (biased gyro), each through the lag T1.
-        u = self.thrust_norm_cmd
-        k = p.thrust_model_factor
-        thrust_cmd_n = p.thrust_efficiency * p.max_thrust_n * ((1.0 - k) * u + k * u * u)
-        self.thrust_n += lag * (thrust_cmd_n - self.thrust_n)
+        self.thrust_n += lag * (thrust_n_from_norm(p, self.thrust_norm_cmd) - self.thrust_n)
         tau = self._tau
         if self._rate_cmd is None:
             tau = [tau[0] * (1.0 - lag), tau[1] * (1.0 - lag), tau[2] * (1.0 - lag)]

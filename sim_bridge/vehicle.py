@@ -126,6 +126,18 @@ class SimVehicle:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0_s = 0.0
         self._unix0_s = 0.0
+        self._handlers = {
+            "HEARTBEAT": self._on_heartbeat,
+            "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "ODOMETRY": self._on_odometry,
+            "PING": self._on_ping,
+            "TIMESYNC": self._on_timesync,
+        }
 
     # --- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
@@ -146,6 +158,8 @@ class SimVehicle:
         self._next_send_s = dict.fromkeys(STREAM_RATE_KEYS, now)
         self._next_send_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = now + (self._intervals_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] or 0.0)
         self._tasks = [asyncio.create_task(self._physics_task()), asyncio.create_task(self._telemetry_task())]
+        for task in self._tasks:
+            task.add_done_callback(self._report_task_failure)
 
     async def stop(self) -> None:
         """Stop the tasks, close the sockets and the truth log."""
@@ -164,6 +178,12 @@ class SimVehicle:
             self._truth_log.close()
             self._truth_log = None
             self.sim.truth_sink = None
+
+    @staticmethod
+    def _report_task_failure(task: asyncio.Task) -> None:
+        # A dead physics or telemetry task would freeze the vehicle silently: say so loudly.
+        if not task.cancelled() and task.exception() is not None:
+            log.error("sim-vehicle task %s failed", task.get_coro().__name__, exc_info=task.exception())
 
     async def __aenter__(self) -> SimVehicle:
         await self.start()
@@ -247,7 +267,7 @@ class SimVehicle:
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
             return  # our own packets, looped back
         self.stats["messages_received"] += 1
-        handler = getattr(self, f"_on_{kind.lower()}", None)
+        handler = self._handlers.get(kind)
         if handler is not None:
             handler(msg)
 
@@ -289,6 +309,11 @@ class SimVehicle:
         # A ping to system 0 / component 0 is a request; one addressed to us answers our own.
         if msg.target_system == 0 and msg.target_component == 0:
             self._conn.mav.ping_send(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _on_timesync(self, msg: Any) -> None:
+        # tc1 == 0 is a request: answer with our clock (ns since boot), echoing theirs, like PX4.
+        if msg.tc1 == 0:
+            self._conn.mav.timesync_send(int(self.sim.t_s * 1e9), msg.ts1)
 
     # --- commands -----------------------------------------------------------------------------
     def _on_command_long(self, msg: Any) -> None:

@@ -14,7 +14,9 @@ world NED (z down):
 
 written in deviations δc = c − g: s = (z, ż, δc), u = δc_cmd, y = z. The hover-thrust scaling between
 normalized and mass-normalized thrust cancels between the controller and the estimator, so it
-does not appear.
+does not appear. The position loop is the same 2nd-order design (10)-(11) with T4 and ζ, its
+commanded acceleration going straight to thrust, c_cmd = g − a_cmd,z; T2, T3 and I play no part.
+The thrust lag carries no process noise: the flight filter propagates it from the commands.
 
 Each plant also carries the stage between the position loop's commanded acceleration a_cmd and u,
 u = u_per_accel · a_cmd + inner_feedback · s, which the position controller (10)-(12) needs.

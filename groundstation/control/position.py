@@ -27,6 +27,7 @@ class Reference:
     velocity_ned_m_s: np.ndarray
     accel_ned_m_s2: np.ndarray
     yaw_rad: float
+    jerk_ned_m_s3: np.ndarray | None = None  # given where the reference is smooth (braking)
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,11 @@ class PositionController:
         q_frd_to_ned: np.ndarray,
         force_ned_n: np.ndarray,
         mass_kg: float,
+        torque_rate_frd_rad_s: np.ndarray | None = None,
     ) -> AttitudeRateCommand:
-        """One control step. `force_ned_n` is the external force to cancel (zero to not cancel)."""
+        """One control step. `force_ned_n` is the external force to cancel (zero to not cancel);
+        `torque_rate_frd_rad_s` is the steady rate offset an external torque (or a gyro bias) adds
+        to the onboard rate loop's response, T2·I⁻¹τ̂, which the command subtracts."""
         accel = self._kp * (ref.position_ned_m - position_ned_m)
         if self.cfg.feedforward:
             accel += self._kd * (ref.velocity_ned_m_s - velocity_ned_m_s) + ref.accel_ned_m_s2
@@ -77,6 +81,10 @@ class PositionController:
         thrust = max(float(axis @ z_body), 0.0)
         q_des = attitude_from_thrust_axis(axis / np.linalg.norm(axis), ref.yaw_rad)
         rates = attitude_rates(q_frd_to_ned, q_des, self.rate_gain)
+        if self.cfg.feedforward and ref.jerk_ned_m_s3 is not None:
+            rates += tilt_rate_feedforward(q_frd_to_ned, axis, ref.jerk_ned_m_s3)
+        if self.cfg.force_compensation and torque_rate_frd_rad_s is not None:
+            rates -= torque_rate_frd_rad_s
         rates = np.clip(rates, -self._rate_max, self._rate_max)
         return AttitudeRateCommand(thrust, rates, tilt)
 
@@ -88,6 +96,17 @@ def attitude_from_thrust_axis(z_body_ned: np.ndarray, yaw_rad: float) -> np.ndar
     y_body /= np.linalg.norm(y_body)
     x_body = np.cross(y_body, z_body_ned)
     return frames.rotmat_to_quat(np.column_stack((x_body, y_body, z_body_ned)))
+
+
+def tilt_rate_feedforward(q: np.ndarray, axis_ned: np.ndarray, jerk_ned_m_s3: np.ndarray) -> np.ndarray:
+    """Roll/pitch rates (FRD, rad/s) that turn the thrust axis as fast as the reference's jerk asks:
+    the axis is g e3 − a, so it moves with −jerk; its unit vector's rate, seen in the body frame,
+    is (ω_y, −ω_x, 0)."""
+    norm = np.linalg.norm(axis_ned)
+    z = axis_ned / norm
+    z_dot = -(jerk_ned_m_s3 - z * (z @ jerk_ned_m_s3)) / norm
+    z_dot_body = frames.quat_to_rotmat(q).T @ z_dot
+    return np.array([-z_dot_body[1], z_dot_body[0], 0.0])
 
 
 def attitude_rates(q: np.ndarray, q_des: np.ndarray, gain_frd: np.ndarray) -> np.ndarray:

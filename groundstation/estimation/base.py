@@ -63,7 +63,7 @@ class ErrorStateUKF(abc.ABC):
 
     @property
     def covariance(self) -> np.ndarray:
-        """A copy of P (18, 18) in the `layout` order; the attitude block is about q_frd_to_ned."""
+        """A copy of P (18, 18) in the `layout` order (attitude: body-FRD error about the estimate)."""
         self._require_initialized()
         return self._P.copy()
 
@@ -108,10 +108,12 @@ class ErrorStateUKF(abc.ABC):
         try:
             self._x, self._P = self._predict_moments(self._x, self._P, Q, dt_s, model_args)
         except np.linalg.LinAlgError:
-            self._failed = True  # P lost definiteness: keep the last state, report unhealthy
-            return
-        self._q_ref = q_ref_next
-        self._thrust_eff_m_s2 = float(thrust_next)
+            # P lost definiteness: hold the last estimate, unhealthy until initialize(); time still
+            # moves on so the caller's predict/update sequence never breaks
+            self._failed = True
+        else:
+            self._q_ref = q_ref_next
+            self._thrust_eff_m_s2 = float(thrust_next)
         self._t_s = float(t_s)
 
     def update(self, pose: Pose) -> UpdateResult:
@@ -176,7 +178,8 @@ class ErrorStateUKF(abc.ABC):
 
     # ---- helpers ----------------------------------------------------------------------------
     def _snapshot(self, t_s: float, x: np.ndarray, q_ref: np.ndarray) -> PredictedState:
-        q = frames.quat_normalize(frames.quat_mul(q_ref, frames.quat_exp(x[ATT])))
+        q = q_ref.copy() if not x[ATT].any() else frames.quat_normalize(
+            frames.quat_mul(q_ref, frames.quat_exp(x[ATT])))  # δθ is exactly zero after an update
         return PredictedState(t_s, x[POS].copy(), x[VEL].copy(), x[RATES].copy(), q,
                               x[FORCE].copy(), x[TORQUE].copy())
 

@@ -27,7 +27,7 @@ class EstimatorState(PredictedState):
 
     force_sigma_n: np.ndarray  # (3,) per NED axis, from P
     nis: float  # normalized innovation squared of the last update (χ² with 6 dof when consistent)
-    healthy: bool  # everything finite and the covariance bounded
+    healthy: bool  # finite, covariance bounded and positive definite; once false, only initialize() clears it
 
 
 class UpdateResult(NamedTuple):

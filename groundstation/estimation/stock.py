@@ -4,7 +4,6 @@ Slow, but it is the library's own UKF, so `ForceEstimator` is tested against it.
 
 from __future__ import annotations
 
-import numpy as np
 from filterpy.kalman import UnscentedKalmanFilter
 
 from groundstation.config import EstimatorConfig, VehicleConfig

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import AdmittanceConfig
-from groundstation.control.admittance import Admittance
+from groundstation.control.admittance import BRAKE_ACCEL_MAX_M_S2, BRAKE_JERK_M_S3, Admittance
 from groundstation.control.position import Reference
 
 CFG = AdmittanceConfig(mass_kg=(0.5, 0.5, 0.5), damping_ns_per_m=(0.5, 0.5, 0.5),
@@ -37,16 +37,21 @@ def test_brake_is_continuous_and_stops():
     adm.reset(np.zeros(3))
     for _ in range(500):
         adm.admit(0.01, np.array([1.0, 0.0, 0.0]), HOLD)
-    x0, v0 = adm.position_ned_m.copy(), adm.velocity_ned_m_s.copy()
+    x0, v0 = adm.position_ned_m.copy(), float(adm.velocity_ned_m_s[0])
+    prev_x, prev_v, prev_a = x0.copy(), v0, float(adm.accel_ned_m_s2[0])
     steps = 0
-    prev = x0.copy()
     while not adm.brake(0.01):
-        assert np.linalg.norm(adm.position_ned_m - prev) < 0.05  # no jump
-        prev = adm.position_ned_m.copy()
         steps += 1
-    # exponential stop: travels v0 * brake_time further, within a few time constants
-    assert adm.position_ned_m[0] - x0[0] == pytest.approx(v0[0] * 0.3, rel=0.05)
-    assert steps * 0.01 < 8 * 0.3
+        assert abs(adm.accel_ned_m_s2[0] - prev_a) <= BRAKE_JERK_M_S3 * 0.01 + 1e-12  # no jerk spike
+        assert abs(adm.accel_ned_m_s2[0]) <= BRAKE_ACCEL_MAX_M_S2 + 1e-12
+        assert abs(adm.velocity_ned_m_s[0] - prev_v) <= BRAKE_ACCEL_MAX_M_S2 * 0.01 + 1e-12
+        assert np.linalg.norm(adm.position_ned_m - prev_x) <= abs(prev_v) * 0.01 + 1e-9
+        prev_x, prev_v, prev_a = adm.position_ned_m.copy(), float(adm.velocity_ned_m_s[0]), float(adm.accel_ned_m_s2[0])
+        assert steps < 1000
+    travel = adm.position_ned_m[0] - x0[0]
+    a_max, ramp_s = BRAKE_ACCEL_MAX_M_S2, BRAKE_ACCEL_MAX_M_S2 / BRAKE_JERK_M_S3
+    assert v0 * CFG.brake_time_s * 0.5 < travel < v0**2 / (2 * a_max) + v0 * (CFG.brake_time_s + ramp_s)
+    np.testing.assert_array_equal(adm.velocity_ned_m_s, 0.0)
 
 
 def test_floor_is_a_soft_stop():

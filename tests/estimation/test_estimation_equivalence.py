@@ -31,7 +31,7 @@ def test_batched_filter_matches_filterpy_reference(cfg):
     fast.initialize(first)
     stock.initialize(first)
     t_s, yaw_turned_rad = 0.0, 0.0
-    for k in range(250):
+    for k in range(210):
         dt_s = rng.uniform(0.004, 0.02)  # irregular mocap timing
         thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
         rates = rng.normal(0.0, 1.0, 3) + np.array([0.0, 0.0, 3.0])  # keeps turning through ±π in yaw

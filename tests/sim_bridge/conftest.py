@@ -37,7 +37,7 @@ async def client() -> AsyncIterator[MavClient]:
 async def vehicle(config: SimConfig, client: MavClient, mocap_socket: socket.socket) -> AsyncIterator[SimVehicle]:
     """A vehicle running in this test's event loop, talking to `client`, mocap to `mocap_socket`."""
     cfg = override(config, "mavlink", "url", client.vehicle_url)
-    cfg = override(cfg, "mocap", "address", "127.0.0.1:%d" % mocap_socket.getsockname()[1])
+    cfg = override(cfg, "mocap", "address", f"127.0.0.1:{mocap_socket.getsockname()[1]}")
     async with SimVehicle(cfg) as v:
         await client.recv("HEARTBEAT", 2.0)  # the client now knows where the vehicle is
         yield v

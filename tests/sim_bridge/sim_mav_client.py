@@ -36,9 +36,7 @@ class MavClient:
     def mav(self) -> Any:
         return self.conn.mav
 
-    async def recv(
-        self, types: str | Sequence[str], timeout_s: float = 2.0, where: Callable[[Any], bool] | None = None
-    ) -> Any:
+    async def recv(self, types: str | Sequence[str], timeout_s: float = 2.0, where: Callable[[Any], bool] | None = None) -> Any:
         """The next message of these types (satisfying `where`), or AssertionError after timeout_s."""
         wanted = [types] if isinstance(types, str) else list(types)
         deadline = time.monotonic() + timeout_s

@@ -66,7 +66,7 @@ async def test_console_script_runs_streams_logs_and_exits_cleanly_on_sigint(
 
 
 def test_sigterm_and_duration_exit_0(client: MavClient, mocap_socket: socket.socket) -> None:
-    mocap = "127.0.0.1:%d" % mocap_socket.getsockname()[1]
+    mocap = f"127.0.0.1:{mocap_socket.getsockname()[1]}"
     proc = start("--mavlink", client.vehicle_url, "--mocap", mocap)
     assert proc.stdout.readline().startswith("sim-vehicle ready:")
     proc.send_signal(signal.SIGTERM)

@@ -60,7 +60,10 @@ def test_load_accepts_a_path(tmp_path: Path) -> None:
         ('name = "x"\nwhen = "now"\n', "bad.toml: when: unknown key"),
         ('name = "x"\ntime_reference = "landing"\n', "bad.toml: time_reference: must be one of"),
         ('name = "x"\n[[push]]\nstart_s = 1\nduration_s = 1\n', "bad.toml: push[0].force_n: missing"),
-        ('name = "x"\n[[push]]\nstart_s = 1\nduration_s = 1\nforce_n = [1, 0]\n', "bad.toml: push[0].force_n: expected a list of 3"),
+        (
+            'name = "x"\n[[push]]\nstart_s = 1\nduration_s = 1\nforce_n = [1, 0]\n',
+            "bad.toml: push[0].force_n: expected a list of 3",
+        ),
         (
             'name = "x"\n[[push]]\nstart_s = 1\nduration_s = 1\nforce_n = [1, 0, 0]\nramp_s = 0.8\n',
             "bad.toml: push[0].ramp_s: must be in 0..duration_s/2",
@@ -69,7 +72,10 @@ def test_load_accepts_a_path(tmp_path: Path) -> None:
             'name = "x"\n[[push]]\nstart_s = 1\nduration_s = 1\nforce_n = [1, 0, 0]\nforce = 2\n',
             "bad.toml: push[0].force: unknown key",
         ),
-        ('name = "x"\n[[push]]\nstart_s = 1\nduration_s = -1\nforce_n = [1, 0, 0]\n', "bad.toml: push[0].duration_s: must be > 0"),
+        (
+            'name = "x"\n[[push]]\nstart_s = 1\nduration_s = -1\nforce_n = [1, 0, 0]\n',
+            "bad.toml: push[0].duration_s: must be > 0",
+        ),
         ("description = 'no name'\n", "bad.toml: name: expected a non-empty string"),
     ],
 )

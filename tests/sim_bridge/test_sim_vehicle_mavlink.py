@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import struct
 import time
 
@@ -46,7 +47,8 @@ async def test_heartbeat_says_px4_quadrotor_in_hold_over_mavlink_2(vehicle: SimV
 
 async def test_telemetry_streams_at_their_configured_rates(vehicle: SimVehicle, client: MavClient) -> None:
     client.drain()
-    messages = await client.collect(["ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE", "SYS_STATUS"], 2.0)
+    streams = ["ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE", "SYS_STATUS"]
+    messages = await client.collect(streams, 2.0)
     counts = {}
     for m in messages:
         counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
@@ -113,11 +115,23 @@ async def test_offboard_refused_without_stream_then_arm_climb_failsafe_land_disa
     assert not vehicle.sim.autopilot.armed
 
 
-async def test_kill_disarms_in_the_air_and_it_falls(vehicle: SimVehicle, client: MavClient) -> None:
+async def test_roll_right_then_kill_disarms_in_the_air_and_it_falls(vehicle: SimVehicle, client: MavClient) -> None:
     await go_offboard_and_arm(client, vehicle)
     client.thrust_norm = 0.65
-    await asyncio.sleep(0.7)
+    await asyncio.sleep(0.6)
     assert vehicle.sim.quad.position_ned_m[2] < -0.3
+    bx, by, bz = vehicle.config.vehicle.gyro_bias_rad_s
+    client.rates_frd_rad_s = (bx + 0.4, by, bz)  # roll right (FRD: +p)
+    await asyncio.sleep(0.4)
+    client.rates_frd_rad_s = (bx, by, bz)
+    await asyncio.sleep(0.1)
+    client.drain()
+    att = await client.recv("ATTITUDE", 1.0)
+    quat = await client.recv("ATTITUDE_QUATERNION", 1.0)
+    pos = await client.recv("LOCAL_POSITION_NED", 1.0)
+    assert 0.08 < att.roll < 0.25 and abs(att.pitch) < 0.02
+    assert quat.q2 == pytest.approx(math.sin(att.roll / 2.0), abs=0.02) and quat.q1 > 0.98  # (w, x, y, z)
+    assert pos.vy > 0.0  # a right roll moves it east (NED +y)
     ack = await client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # not while flying
     ack = await client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, KILL_MAGIC)
@@ -135,7 +149,8 @@ async def test_kill_disarms_in_the_air_and_it_falls(vehicle: SimVehicle, client:
 
 
 async def test_autopilot_version_home_and_unknown_commands(vehicle: SimVehicle, client: MavClient) -> None:
-    client.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    request = mavlink.MAV_CMD_REQUEST_MESSAGE
+    client.mav.command_long_send(1, 1, request, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
     version = await client.recv("AUTOPILOT_VERSION", 1.0)
     ack = await client.recv("COMMAND_ACK", 1.0, where=lambda m: m.command == mavlink.MAV_CMD_REQUEST_MESSAGE)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
@@ -145,7 +160,7 @@ async def test_autopilot_version_home_and_unknown_commands(vehicle: SimVehicle, 
     assert version.flight_sw_version >> 24 == 1
     ack = await client.command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    client.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)
+    client.mav.command_long_send(1, 1, request, 0, mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)
     home = await client.recv("HOME_POSITION", 1.0)
     assert (home.x, home.y, home.z) == (0.0, 0.0, 0.0)
     ack = await client.command(mavlink.MAV_CMD_DO_SET_SERVO, 1, 1500)
@@ -194,6 +209,9 @@ async def test_ping_odometry_and_foreign_setpoints(vehicle: SimVehicle, client: 
     client.mav.ping_send(123456, 7, 0, 0)
     pong = await client.recv("PING", 1.0)
     assert (pong.time_usec, pong.seq, pong.target_system, pong.target_component) == (123456, 7, GCS_SYSID, GCS_COMPID)
+    client.mav.timesync_send(0, 987654321)
+    sync = await client.recv("TIMESYNC", 1.0, where=lambda m: m.tc1 != 0)
+    assert sync.ts1 == 987654321 and sync.tc1 == pytest.approx(vehicle.sim.t_s * 1e9, abs=0.2e9)
 
     nan = float("nan")
     client.mav.odometry_send(
