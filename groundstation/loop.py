@@ -24,7 +24,10 @@ from groundstation.mission import Descent, Ramp, TouchdownDetector
 from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
 
 GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
-SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
+SETTLE_S = 0.5
+TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
+LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
+HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift  # after calibration, before the switching rule is trusted
 MOCAP_TIMEOUT_S = 0.25
 FAILSAFE_THRUST_OF_HOVER = 0.9  # sinks at roughly 1 m/s² below hover: a slow, level descent
 
@@ -200,7 +203,7 @@ class ControlLoop:
         force = est.force_ned_n - self.force_offset_ned_n
 
         self._advance_mission(now_s, dt, st, force, vehicle)
-        compensate = self.mode in (Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
+        compensate = self.mode in (Mode.TAKEOFF, Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
             and height >= GROUND_CLEARANCE_M
         torque_rate = self._torque_to_rate * est.torque_frd_nm if compensate else None
         out = self.controller.update(
@@ -223,9 +226,14 @@ class ControlLoop:
     def _advance_mission(self, now_s, dt, st, force, vehicle: VehicleStatus) -> None:
         m = self.cfg.mission
         if self.mode == Mode.TAKEOFF:
-            self.admittance.track(self._ramp.at(now_s))
+            ref = self._ramp.at(now_s)
+            self.admittance.track(ref)
+            still_down = self._ground_z - float(st.position_ned_m[2]) < GROUND_CLEARANCE_M
+            if still_down and self._ground_z - ref.position_ned_m[2] > LIFTOFF_REF_HEIGHT_M:
+                # the reference has left and the vehicle has not: it needs more thrust than we think
+                self.hover_thrust = min(self.hover_thrust + HOVER_SEARCH_PER_S * dt, self.cfg.controller.thrust_max)
             goal = self._ramp.at(math.inf).position_ned_m
-            if (self._ramp.done(now_s) and np.linalg.norm(st.position_ned_m - goal) < 0.1
+            if (self._ramp.done(now_s) and np.linalg.norm(st.position_ned_m - goal) < TAKEOFF_DONE_M
                     and np.linalg.norm(st.velocity_ned_m_s) < 0.2):
                 self._hold = goal
                 self._calib = []

@@ -111,7 +111,8 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         s = after[0]
         window = (tt >= tt[s]) & (tt <= tt[s] + HOLD_WINDOW_S) & (mode_truth == "position")
         for ps, _ in pushes:
-            window &= tt < ps
+            if ps > tt[s]:
+                window &= tt < ps  # the next push ends the hold
         if window.sum() > 10:
             drifts.append({"start_s": round(float(tt[s] - t0), 2), "window_s": round(float(tt[window][-1] - tt[s]), 2),
                            "drift_m": round(float(np.max(np.linalg.norm(p_true[window] - p_true[s], axis=1))), 4)})

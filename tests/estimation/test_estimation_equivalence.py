@@ -14,13 +14,13 @@ def _assert_same(fast, stock):
     a, b = fast.state(), stock.state()
     P_a, P_b = fast.covariance, stock.covariance
     sigma = np.sqrt(np.diag(P_b))
-    # relative to each state's own scale (its σ), so states of very different units all count
+    # means relative to their size (floored at 1e-3), covariances relative to σ_i σ_j, so metres,
+    # radians and newtons all count alike
     for name in ("position_ned_m", "velocity_ned_m_s", "rates_frd_rad_s", "force_ned_n", "torque_frd_nm"):
         va, vb = getattr(a, name), getattr(b, name)
         assert np.all(np.abs(va - vb) <= RTOL * (np.abs(vb) + 1e-3)), name
     assert np.all(np.abs(a.q_frd_to_ned - b.q_frd_to_ned) <= RTOL)
     assert np.max(np.abs(P_a - P_b) / np.outer(sigma, sigma)) <= RTOL
-    return sigma
 
 
 def test_batched_filter_matches_filterpy_reference(cfg):

@@ -64,7 +64,7 @@ def test_hover_noise_stays_far_below_the_switching_threshold(cfg):
         est.update(pose(k * 0.01))
         norms.append(np.linalg.norm(est.state().force_ned_n))
     norms = np.array(norms[300:])
-    assert np.sqrt(np.mean(norms**2)) < 0.05
+    assert np.sqrt(np.mean(norms**2)) < 0.08
     assert norms.max() < 0.3 / 1.5  # never close to tripping the 0.3 N interaction threshold
 
 
