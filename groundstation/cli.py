@@ -5,8 +5,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import sys
+from pathlib import Path
 
 from groundstation import config
+from groundstation.link.factory import LINK_KINDS
+from groundstation.mocap.factory import DEMO_MOCAP_KINDS
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -22,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("daemon", help="headless offboard daemon for a PX4 vehicle (SITL or real)")
     _common(d)
     d.add_argument("--vehicle", metavar="URL", help="MAVLink URL (default from [link] url: udpin:0.0.0.0:14540)")
+    d.add_argument("--link", choices=LINK_KINDS, default="mavlink", help="vehicle link implementation")
     d.add_argument("--mocap", metavar="KIND[:ADDR]", help="pose source, e.g. sim:0.0.0.0:15010")
     d.add_argument("--no-takeoff", action="store_true", help="connect and stream, but do not take off")
     d.add_argument("--duration", type=float, metavar="S", help="land after S seconds")
@@ -37,6 +41,22 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--mocap-port", type=int, default=15010, metavar="PORT")
     m.add_argument("--duration", type=float, metavar="S", help="land after S seconds (default: scenario length)")
     m.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
+    m.add_argument("--link", choices=LINK_KINDS, default="mavlink", help="vehicle link implementation")
+    m.add_argument("--mocap", choices=DEMO_MOCAP_KINDS, default="sim",
+                   help="which pose stream of the simulated vehicle to fly on")
+
+    r = sub.add_parser("reproduce", help="fly a paper experiment on the simulated vehicle and draw its figure")
+    _common(r)
+    r.add_argument("experiment", choices=["fig4"], help="fig4: the interaction experiment of Section IV")
+    r.add_argument("--out", default="fig4.png", metavar="PNG", help="figure file (a .md table is written beside it)")
+
+    p = sub.add_parser("plot", help="draw the Fig. 4 style figure of a saved flight log")
+    p.add_argument("log", metavar="LOG", help="flight log CSV (flight.csv)")
+    p.add_argument("--truth", metavar="CSV", help="the simulator's truth log, to draw the true force too")
+    p.add_argument("--out", metavar="PNG", help="figure file (default: LOG with .png)")
+    p.add_argument("--config", metavar="FILE", help=argparse.SUPPRESS)
+    p.add_argument("--set", action="append", default=[], help=argparse.SUPPRESS)
+
     a = sub.add_parser("analyze", help="near-hover analysis (paper Section III): eigenvalues and separation")
     _common(a)
     from groundstation.analysis import cli as analysis_cli
@@ -52,9 +72,23 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "daemon":
             from groundstation import daemon
 
-            opts = daemon.DaemonOptions(vehicle_url=args.vehicle, mocap=args.mocap, takeoff=not args.no_takeoff,
+            opts = daemon.DaemonOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap, takeoff=not args.no_takeoff,
                                         duration_s=args.duration, json_status=args.json)
             return asyncio.run(daemon.run(cfg, opts))
+        if args.command == "reproduce":
+            from groundstation import reproduce
+
+            return asyncio.run(reproduce.fig4(cfg, args.out))
+        if args.command == "plot":
+            from groundstation import plots
+
+            truth = args.truth
+            if truth is None and (Path(args.log).parent / "truth.csv").exists():
+                truth = Path(args.log).parent / "truth.csv"
+            out = plots.figure(args.log, args.out or Path(args.log).with_suffix(".png"), truth,
+                               cfg.switching.threshold_n)
+            print(out)
+            return 0
         if args.command == "analyze":
             from groundstation.analysis import cli as analysis_cli
 
@@ -64,8 +98,9 @@ def main(argv: list[str] | None = None) -> int:
 
             opts = demo.DemoOptions(scenario=args.scenario, report_path=args.report, sim_config=args.sim_config,
                                     mavlink_port=args.mavlink_port, mocap_port=args.mocap_port,
-                                    duration_s=args.duration, json_status=args.json)
-            return asyncio.run(demo.run(cfg, opts))
+                                    duration_s=args.duration, json_status=args.json, link=args.link,
+                                    mocap=args.mocap)
+            return asyncio.run(demo.run(cfg, opts)).code
     except config.ConfigError as exc:
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2

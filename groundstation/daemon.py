@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from groundstation.config import Config
 from groundstation.flightlog import FlightLog
-from groundstation.link.mavlink import MavlinkLink
+from groundstation.link.factory import open_link
 from groundstation.mocap.factory import open_adapter
 from groundstation.runtime import FlightError, Runtime
 from groundstation.types import Mode
@@ -24,6 +24,7 @@ from groundstation.types import Mode
 @dataclass
 class DaemonOptions:
     vehicle_url: str | None = None
+    link: str = "mavlink"
     mocap: str | None = None
     takeoff: bool = True
     duration_s: float | None = None
@@ -38,7 +39,7 @@ def _print_event(t: float, text: str) -> None:
 async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
     """Fly until the duration ends or a signal arrives; returns the process exit code."""
     log = FlightLog(cfg.log.dir, opts.log_stem)
-    rt = Runtime(cfg, MavlinkLink(cfg, opts.vehicle_url), open_adapter(cfg, opts.mocap), log, _print_event)
+    rt = Runtime(cfg, open_link(cfg, opts.link, opts.vehicle_url), open_adapter(cfg, opts.mocap), log, _print_event)
     stop = asyncio.Event()
     signals = {"count": 0}
     loop = asyncio.get_running_loop()

@@ -32,6 +32,8 @@ class DemoOptions:
     sim_config: str | None = None
     json_status: bool = False
     duration_s: float | None = None  # default: the scenario's length plus take-off and settling
+    link: str = "mavlink"
+    mocap: str = "sim"  # which of the simulated vehicle's pose streams the ground station reads
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -56,7 +58,14 @@ def scenario_end_s(path: Path) -> float:
     return max(end, float(data.get("duration_s", 0.0)))
 
 
-async def run(cfg: Config, opts: DemoOptions) -> int:
+@dataclass
+class DemoResult:
+    code: int  # the daemon's exit code
+    out_dir: Path  # flight.csv, flight.events.txt, truth.csv
+    report: dict
+
+
+async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     path = scenario_path(opts.scenario)
     out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
@@ -74,7 +83,7 @@ async def run(cfg: Config, opts: DemoOptions) -> int:
         print(ready.decode().strip(), file=sys.stderr, flush=True)
         duration = opts.duration_s or scenario_end_s(path) + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S
         cfg = cfg.replace("mocap", kind="sim", address=f"127.0.0.1:{opts.mocap_port}")
-        dopts = daemon.DaemonOptions(vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}",
+        dopts = daemon.DaemonOptions(vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}", link=opts.link,
                                      duration_s=duration, json_status=opts.json_status, log_stem="flight")
         cfg = cfg.replace("log", dir=str(out))
         code = await daemon.run(cfg, dopts)
@@ -90,4 +99,4 @@ async def run(cfg: Config, opts: DemoOptions) -> int:
     if opts.report_path:
         Path(opts.report_path).write_text(json.dumps(result, indent=2) + "\n")
         print(f"report: {opts.report_path}", file=sys.stderr)
-    return code
+    return DemoResult(code, out, result)

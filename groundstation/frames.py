@@ -66,8 +66,9 @@ def quat_log(q: np.ndarray) -> np.ndarray:
     vec = q[..., 1:]
     s = np.linalg.norm(vec, axis=-1, keepdims=True)
     angle = 2.0 * np.arctan2(s, w)
+    # near the identity angle/s → 2/w (w ≈ 1 there, so neither division can blow up)
     small = s < 1e-8
-    scale = np.where(small, 2.0 / np.where(w == 0.0, 1.0, w), angle / np.where(small, 1.0, s))
+    scale = np.where(small, 2.0 / np.where(small, w, 1.0), angle / np.where(small, 1.0, s))
     return vec * scale
 
 

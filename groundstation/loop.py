@@ -186,8 +186,12 @@ class ControlLoop:
         self._last_step_s = now_s
         if self._est_t_s is None:
             return self._send(Command.idle(now_s))
-        st = self._pred = self.estimator.predicted(now_s)
+        # the commands sent since the last pose's capture are known: predict with the latest
+        st = self._pred = self.estimator.predicted(
+            now_s, self._last_cmd.thrust_norm * frames.GRAVITY_M_S2 / self.hover_thrust,
+            self._last_cmd.rates_frd_rad_s)
         if self.mode in (Mode.IDLE, Mode.LANDED):
+            self.estimator.reset_force()  # resting on the floor: its reaction is not a push
             self._est = self.estimator.state()
             return self._send(Command.idle(now_s))
         if now_s - self._last_pose_t_s > MOCAP_TIMEOUT_S and self.mode != Mode.FAILSAFE:
@@ -287,7 +291,7 @@ class ControlLoop:
         old = self.hover_thrust
         self.hover_thrust = frames.GRAVITY_M_S2 / k_true
         self.force_offset_ned_n = np.array([f_mean[0], f_mean[1], 0.0])
-        self.estimator.reset_force()
+        self.estimator.shift_force(np.array([0.0, 0.0, -f_mean[2]]))
         self._calibrated_at = now_s
         self.events.append((now_s, f"calibrated: hover thrust {old:.3f} -> {self.hover_thrust:.3f}, "
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))

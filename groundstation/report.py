@@ -28,7 +28,8 @@ def read_truth(path: str | Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
 
 
-def _intervals(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
+def intervals(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) times of the runs where `flag` is true."""
     out, start = [], None
     for ti, f in zip(t, flag):
         if f and start is None:
@@ -60,8 +61,8 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
     takeoff_rows = np.flatnonzero(mode == "takeoff")
     t0 = float(t[takeoff_rows[0]]) if takeoff_rows.size else float(t[0])
 
-    pushes = _intervals(tt, np.linalg.norm(f_true, axis=1) > PUSH_EPS_N)
-    inter = _intervals(t, mode == "interaction")
+    pushes = intervals(tt, np.linalg.norm(f_true, axis=1) > PUSH_EPS_N)
+    inter = intervals(t, mode == "interaction")
     in_inter_truth = np.zeros(tt.shape, bool)
     for a, b in inter:
         in_inter_truth |= (tt >= a) & (tt <= b)
@@ -147,6 +148,29 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         "force_compensation": cfg.controller.force_compensation,
         "flight_duration_s": round(float(t[-1] - t0), 2),
     }
+
+
+def table(r: dict) -> str:
+    """The flight's numbers as a Markdown table, next to what was configured."""
+    def f(v, fmt="{:.3f}"):
+        return "n/a" if v is None else fmt.format(v)
+
+    rows = [
+        ("pushes (s after take-off)", ", ".join(f"{a:.1f}–{b:.1f}" for a, b in r["pushes_s"]), ""),
+        ("interaction intervals (s)", ", ".join(f"{a:.1f}–{b:.1f}" for a, b in r["interaction_intervals"]), ""),
+        ("mode switches", str(r["switches"]), "2 per push"),
+        ("false switches", str(r["false_switches"]), "0"),
+        ("detection delay per push (s)", ", ".join(f(d, "{:.2f}") for d in r["detect_delay_s"]), "dwell + 0.2"),
+        ("f̂ RMS error on the plateaus (N)", f(r["force_rms_error_n"]), "< 0.1"),
+        ("felt mass (kg)", f(r["apparent_mass_kg"]), f"{r['configured_mass_kg']:g}"),
+        ("felt damping (N·s/m)", f(r["apparent_damping_ns_per_m"]), f"{r['configured_damping_ns_per_m']:g}"),
+        ("hover RMS (m)", f(r["hover_rms_m"], "{:.4f}"), "< 0.02"),
+        ("hold drift after release (m)", ", ".join(f(d["drift_m"], "{:.4f}") for d in r["hold_drift"]) or "n/a", "< 0.05 over 10 s"),
+        ("hover thrust identified", f(r["hover_thrust_identified"], "{:.4f}"), ""),
+    ]
+    lines = ["| quantity | this flight | configured / target |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(lines) + "\n"
 
 
 def summary(r: dict) -> str:

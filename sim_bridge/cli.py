@@ -27,6 +27,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--truth-log", metavar="FILE", help="write the ground-truth CSV here")
     parser.add_argument("--sysid", type=int, metavar="N", help="MAVLink system id (default from config: 1)")
     parser.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
+    parser.add_argument(
+        "--hand", metavar="HOST:PORT",
+        help="UDP port for a manual push: datagrams <3d> = force world NED (N), each held 0.2 s unless renewed",
+    )  # fmt: skip
     return parser
 
 
@@ -39,10 +43,24 @@ def _configure(args: argparse.Namespace) -> tuple[SimConfig, Scenario | None]:
     if args.sysid is not None:
         config = override(config, "mavlink", "sysid", args.sysid)
     scenario = Scenario.load(args.scenario) if args.scenario else None
+    if args.hand is not None:
+        _check_address("--hand", args.hand)
     return config, scenario
 
 
-async def _run(config: SimConfig, scenario: Scenario | None, truth_log: str | None, duration_s: float | None) -> None:
+def _check_address(option: str, address: str) -> None:
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or not port.isdigit() or int(port) > 65535:
+        raise SimConfigError(f"{option} {address!r}: expected HOST:PORT")
+
+
+async def _run(
+    config: SimConfig,
+    scenario: Scenario | None,
+    truth_log: str | None,
+    duration_s: float | None,
+    hand: str | None = None,
+) -> None:
     # Imported here so that `--help` and config errors do not pay for pymavlink's import.
     from sim_bridge.vehicle import SimVehicle
 
@@ -50,11 +68,15 @@ async def _run(config: SimConfig, scenario: Scenario | None, truth_log: str | No
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, stop.set)
-    async with SimVehicle(config, scenario, truth_log) as vehicle:
+    async with SimVehicle(config, scenario, truth_log, hand_address=hand) as vehicle:
         scenario_text = scenario.name if scenario else "none"
+        hand_text = ""
+        if vehicle.hand_address is not None:
+            hand_host, hand_port = vehicle.hand_address
+            hand_text = f" hand=udp://{hand_host}:{hand_port}"
         print(
             f"sim-vehicle ready: mavlink={config.mavlink.url} sysid={vehicle.sysid} "
-            f"mocap=udp://{config.mocap.address} body={config.mocap.body_name} scenario={scenario_text}",
+            f"mocap=udp://{config.mocap.address} body={config.mocap.body_name} scenario={scenario_text}{hand_text}",
             flush=True,
         )
         with contextlib.suppress(TimeoutError):  # --duration is over
@@ -72,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim-vehicle: error: {e}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
     try:
-        asyncio.run(_run(config, scenario, args.truth_log, args.duration))
+        asyncio.run(_run(config, scenario, args.truth_log, args.duration, args.hand))
     except KeyboardInterrupt:  # a Ctrl-C before the signal handlers were installed
         pass
     except OSError as e:  # e.g. a --truth-log path that cannot be written, a port in use

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import os
 import socket
 import struct
@@ -35,6 +36,11 @@ from sim_bridge.truthlog import TruthLog  # noqa: E402
 log = logging.getLogger(__name__)
 
 PHYSICS_TASK_PERIOD_S = 0.002
+# The "hand" port: each datagram is one world-NED force `<3d` (N), held this long unless renewed,
+# so a client that repeats it while a key is held pushes, and one that stops sending lets go.
+HAND_DATAGRAM = struct.Struct("<3d")
+HAND_HOLD_S = 0.2
+HAND_MAX_FORCE_N = 50.0  # a larger |force| is not a hand: counted as bad and dropped
 MAX_MESSAGES_PER_WAKEUP = 500
 MAX_TELEMETRY_SLEEP_S = 0.05  # so a changed message interval takes effect quickly
 # PX4 v1.16.0 release, encoded as PX4 does: major << 24 | minor << 16 | patch << 8 | type (255 = release).
@@ -65,6 +71,16 @@ STREAM_RATE_KEYS = {
 BROADCAST_COMMANDS = (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 
 
+def _parse_hand_datagram(data: bytes) -> tuple[float, float, float] | None:
+    """The force of one hand datagram (`<3d`, world NED, N), or None when it is malformed."""
+    if len(data) != HAND_DATAGRAM.size:
+        return None
+    force = HAND_DATAGRAM.unpack(data)
+    if not all(math.isfinite(f) for f in force) or math.sqrt(sum(f * f for f in force)) > HAND_MAX_FORCE_N:
+        return None
+    return force
+
+
 def encode_param_value(value: float | int, param_type: int) -> float:
     """PX4 encodes params bytewise: an INT32's four bytes are sent as the float's four bytes."""
     if param_type == mavlink.MAV_PARAM_TYPE_INT32:
@@ -93,7 +109,13 @@ class ExternalVision:
 class SimVehicle:
     """A simulated PX4 quadrotor on MAVLink 2 / UDP, streaming mocap of its true pose."""
 
-    def __init__(self, config: SimConfig, scenario: Scenario | None = None, truth_log_path: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        config: SimConfig,
+        scenario: Scenario | None = None,
+        truth_log_path: str | Path | None = None,
+        hand_address: str | None = None,
+    ) -> None:
         self.config = config
         self.sysid = config.mavlink.sysid
         self.compid = config.mavlink.compid
@@ -110,6 +132,8 @@ class SimVehicle:
                 "handler_errors",
                 "mocap_sent",
                 "mocap_send_errors",
+                "hand_datagrams",
+                "hand_bad_packets",
             ),
             0,
         )
@@ -122,6 +146,9 @@ class SimVehicle:
         self._conn: Any = None
         self._mocap_sock: socket.socket | None = None
         self._mocap_addr: tuple[str, int] | None = None
+        self._hand_address = hand_address
+        self._hand_sock: socket.socket | None = None
+        self._hand_until_s: float | None = None  # sim time at which the hand force lapses
         self._tasks: list[asyncio.Task] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0_s = 0.0
@@ -154,6 +181,12 @@ class SimVehicle:
         self._mocap_sock.setblocking(False)
         self._send_heartbeat()  # binds a udpout socket, so replies can reach us
         self._loop.add_reader(self._conn.port.fileno(), self._on_readable)
+        if self._hand_address is not None:
+            host, _, port = self._hand_address.rpartition(":")
+            self._hand_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._hand_sock.setblocking(False)
+            self._hand_sock.bind((host or "127.0.0.1", int(port)))
+            self._loop.add_reader(self._hand_sock.fileno(), self._on_hand_readable)
         now = self._loop.time()
         self._next_send_s = dict.fromkeys(STREAM_RATE_KEYS, now)
         self._next_send_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = now + (self._intervals_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] or 0.0)
@@ -174,6 +207,10 @@ class SimVehicle:
         if self._mocap_sock is not None:
             self._mocap_sock.close()
             self._mocap_sock = None
+        if self._hand_sock is not None:
+            self._loop.remove_reader(self._hand_sock.fileno())
+            self._hand_sock.close()
+            self._hand_sock = None
         if self._truth_log is not None:
             self._truth_log.close()
             self._truth_log = None
@@ -197,15 +234,45 @@ class SimVehicle:
         """(host, port) of the vehicle's MAVLink socket, for sending to it directly."""
         return self._conn.port.getsockname()
 
+    @property
+    def hand_address(self) -> tuple[str, int] | None:
+        """(host, port) the hand socket is bound to (the real port when 0 was asked), or None."""
+        return self._hand_sock.getsockname() if self._hand_sock is not None else None
+
     def set_manual_force(self, force_ned_n: Any) -> None:
         """A hand pushing the vehicle (world NED, N), added to the scenario until changed."""
         self._sync()
+        self._hand_until_s = None
         self.sim.set_manual_force(force_ned_n)
+
+    # --- the hand port ------------------------------------------------------------------------
+    def _on_hand_readable(self) -> None:
+        self._sync()
+        for _ in range(MAX_MESSAGES_PER_WAKEUP):
+            try:
+                data = self._hand_sock.recv(2048)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.stats["hand_bad_packets"] += 1
+                return
+            force = _parse_hand_datagram(data)
+            if force is None:
+                self.stats["hand_bad_packets"] += 1
+                continue
+            self.stats["hand_datagrams"] += 1
+            self.sim.set_manual_force(force)
+            self._hand_until_s = self.sim.t_s + HAND_HOLD_S
 
     # --- time ---------------------------------------------------------------------------------
     def _sync(self) -> None:
-        """Bring the simulation up to the wall clock."""
-        self.sim.advance_to(time.monotonic() - self._mono0_s)
+        """Bring the simulation up to the wall clock (letting go of a lapsed hand force on time)."""
+        t_s = time.monotonic() - self._mono0_s
+        if self._hand_until_s is not None and self._hand_until_s <= t_s:
+            self.sim.advance_to(self._hand_until_s)
+            self.sim.set_manual_force((0.0, 0.0, 0.0))
+            self._hand_until_s = None
+        self.sim.advance_to(t_s)
 
     async def _physics_task(self) -> None:
         while True:

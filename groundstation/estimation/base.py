@@ -165,6 +165,12 @@ class ErrorStateUKF(abc.ABC):
             self._P[:, block] = 0.0
             self._P[block, block] = np.eye(3) * sigma**2
 
+    def shift_force(self, delta_ned_n: np.ndarray) -> None:
+        """Add `delta_ned_n` to the force estimate, covariance unchanged: when the thrust model is
+        corrected, the part of f̂ it explained moves out of the force states without a transient."""
+        self._require_initialized()
+        self._x[FORCE] += np.asarray(delta_ned_n, float)
+
     def state(self) -> EstimatorState:
         self._require_initialized()
         snap = self._snapshot(self._t_s, self._x, self._q_ref)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from groundstation.config import MOCAP_KINDS, Config, ConfigError
 from groundstation.mocap.base import MocapAdapter
 
+DEMO_MOCAP_KINDS = ("sim",)  # pose streams the simulated vehicle can serve
+
 
 def open_adapter(cfg: Config, spec: str | None = None) -> MocapAdapter:
     kind, _, address = (spec or cfg.mocap.kind).partition(":")
