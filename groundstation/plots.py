@@ -43,7 +43,7 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
         fax = ax.twinx()
         fax.plot(t, sign * np.array(log[f"f{name}_n"]), ":", color="tab:red", label="estimated force")
         if truth is not None:
-            fax.plot(tt, sign * truth[f"f{name}_n"], "-", color="tab:red", alpha=0.35, lw=0.8, label="true force")
+            fax.plot(tt, sign * truth[f"f{name}_n"], "-", color="black", lw=0.8, label="true force (simulator)")
         fax.set_ylabel(f"force {'up' if sign < 0 else 'north'} [N]", color="tab:red")
         for a, b in inter:
             ax.axvspan(a, b, color="0.85", zorder=0)
@@ -53,7 +53,7 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
     ax.plot(t, log["f_norm_n"], color="tab:red", label="|f̂|")
     if truth is not None:
         f_true = np.linalg.norm(np.column_stack([truth[c] for c in ("fx_n", "fy_n", "fz_n")]), axis=1)
-        ax.plot(tt, f_true, color="tab:red", alpha=0.35, lw=0.8, label="|f| true")
+        ax.plot(tt, f_true, color="black", lw=0.8, label="|f| true (simulator)")
     ax.axhline(threshold, ls="--", color="0.5", label=f"threshold {threshold:g} N")
     for a, b in inter:
         ax.axvspan(a, b, color="0.85", zorder=0)

@@ -54,6 +54,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _param_int(value: float, default: int = 0) -> int:
+    """A COMMAND_LONG parameter as an integer. Senders may fill the parameters a command does not use
+    with NaN (MAVSDK does, e.g. COMPONENT_ARM_DISARM param2); like PX4, such a value counts as unset."""
+    return round(value) if math.isfinite(value) else default
+
+
 def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
     """PX4's HEARTBEAT custom_mode for a main and sub mode."""
     return (main_mode << 16) | (sub_mode << 24)
@@ -142,9 +148,9 @@ class Autopilot:
     def command(self, t_s: float, command_id: int, params: Sequence[float]) -> int | None:
         """Handle a MAV_CMD (params 1..7); return its MAV_RESULT, or None if not a commander command."""
         if command_id == mavlink.MAV_CMD_DO_SET_MODE:
-            return self._set_mode(t_s, int(params[0]), int(params[1]), int(params[2]))
+            return self._set_mode(t_s, _param_int(params[0]), _param_int(params[1]), _param_int(params[2]))
         if command_id == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            return self._arm_disarm(t_s, round(params[0]), round(params[1]) == KILL_MAGIC)
+            return self._arm_disarm(t_s, _param_int(params[0], -1), _param_int(params[1]) == KILL_MAGIC)
         if command_id == mavlink.MAV_CMD_NAV_LAND:
             self._enter_mode(MAIN_MODE_AUTO, SUB_MODE_AUTO_LAND)
             return mavlink.MAV_RESULT_ACCEPTED

@@ -396,9 +396,14 @@ class SimVehicle:
         if not self._targets_me(msg, any_system=broadcast, any_component=broadcast):
             return
         self.stats["commands_received"] += 1
-        result = self.sim.command(msg.command, params)
-        if result is None:
-            result = self._vehicle_command(msg.command, params)
+        try:
+            result = self.sim.command(msg.command, params)
+            if result is None:
+                result = self._vehicle_command(msg.command, params)
+        except Exception:  # a command we cannot handle is still answered, never left to time out
+            self.stats["handler_errors"] += 1
+            log.exception("error handling %s", msg)
+            result = mavlink.MAV_RESULT_FAILED
         self._conn.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
     def _vehicle_command(self, command: int, params: tuple[float, ...]) -> int:

@@ -1,0 +1,90 @@
+"""`groundstation tui --sim`: the simulated vehicle as its own process, as `groundstation demo` runs it.
+
+The two processes talk only over UDP (MAVLink 2, the mocap stream and the hand port), on free ports
+of 127.0.0.1 unless a `--vehicle udpin:HOST:PORT` names the MAVLink one.
+"""
+
+from __future__ import annotations
+
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from groundstation.config import ConfigError
+
+READY_TIMEOUT_S = 20.0
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class SimProcess:
+    proc: subprocess.Popen
+    vehicle_url: str  # what the ground station listens on
+    mocap: str  # the ground station's --mocap spec
+    hand: str  # HOST:PORT of the vehicle's hand port
+    truth_log: Path
+    ready_line: str
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        return self.proc.returncode
+
+
+def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_url: str | None = None,
+          sim_config: str | None = None, mocap_port: int | None = None, hand_port: int | None = None) -> SimProcess:
+    """Start `sim-vehicle` and wait for its ready line; ConfigError if it does not come up."""
+    if vehicle_url is None:
+        host, port = "127.0.0.1", free_udp_port()
+        vehicle_url = f"udpin:{host}:{port}"
+    else:
+        kind, _, rest = vehicle_url.partition(":")
+        host, _, port_text = rest.rpartition(":")
+        if kind != "udpin" or not port_text.isdigit():
+            raise ConfigError(f"--vehicle {vehicle_url!r} with --sim: expected udpin:HOST:PORT (the vehicle sends there)")
+        port = int(port_text)
+        host = "127.0.0.1" if host in ("", "0.0.0.0") else host
+    mocap_port = mocap_port or free_udp_port()
+    hand_port = hand_port or free_udp_port()
+    truth = out_dir / "truth.csv"
+    cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:{host}:{port}",
+           "--mocap", f"127.0.0.1:{mocap_port}", "--hand", f"127.0.0.1:{hand_port}", "--truth-log", str(truth),
+           "--sysid", str(sysid)]
+    if scenario is not None:
+        cmd += ["--scenario", str(scenario)]
+    if sim_config:
+        cmd += ["--config", sim_config]
+    err_path = out_dir / "sim-vehicle.stderr.txt"  # a file, not a pipe: nothing can fill up and block it
+    with err_path.open("w") as err_file:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, cwd=REPO)
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    line = ""
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.1)
+        if ready:
+            line = proc.stdout.readline()
+            break
+        if proc.poll() is not None:
+            break
+    if not line.startswith("sim-vehicle ready"):
+        if proc.poll() is None:
+            proc.kill()
+        err = err_path.read_text().strip().splitlines()
+        raise ConfigError(f"simulated vehicle did not start: {(err[-1] if err else line.strip()) or 'no ready line'}")
+    return SimProcess(proc, vehicle_url, f"sim:127.0.0.1:{mocap_port}", f"127.0.0.1:{hand_port}", truth, line.strip())

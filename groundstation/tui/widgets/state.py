@@ -1,0 +1,42 @@
+"""Position, reference and velocity (world NED) with the estimator's health beside them."""
+
+from __future__ import annotations
+
+from rich.text import Text
+
+from groundstation.tui.widgets.base import DIM, WARN, FrameWidget
+
+NIS_HIGH = 30.0  # 6 measured dimensions: a NIS this large means the poses disagree with the model
+
+
+class StatePanel(FrameWidget):
+    DEFAULT_CSS = """
+    StatePanel { height: 4; padding: 0 1; }
+    """
+
+    def render(self) -> Text:
+        f = self.frame
+        t = Text(no_wrap=True, overflow="crop")
+        t.append("NED         x       y       z       ", style=DIM)
+        t.append("│ estimator ", style=DIM)
+        healthy = f.estimator_healthy and f.nis < NIS_HIGH
+        t.append("ok" if healthy else "UNHEALTHY", style="bold #3fbf5f" if healthy else f"bold {WARN}")
+        t.append(f"  NIS {f.nis:5.2f}", style="" if f.nis < NIS_HIGH else WARN)
+        rows = (("pos", f.position, "m  ", "σf̂ ", f.f_sigma, "N"),
+                ("ref", f.reference, "m  ", "", None, ""),
+                ("vel", f.velocity, "m/s", "", None, ""))
+        for name, v, unit, label, extra, eunit in rows:
+            t.append(f"\n{name:<4}", style="bold")
+            t.append(" ".join(f"{x:+7.3f}" for x in v) + f" {unit} ")
+            t.append("│ ", style=DIM)
+            if name == "pos":
+                t.append(f"σf̂ {extra[0]:.3f} {extra[1]:.3f} {extra[2]:.3f} N")
+            elif name == "ref":
+                t.append(f"hover {f.hover_thrust:.3f}  thrust {f.thrust:.3f}")
+            elif f.hand is not None:
+                active = any(f.hand)
+                t.append("hand ", style=DIM)
+                t.append(" ".join(f"{x:+.1f}" for x in f.hand) + " N", style="bold #ff9d2e" if active else DIM)
+            else:
+                t.append(f"|v| {sum(x * x for x in f.velocity) ** 0.5:.2f} m/s", style=DIM)
+        return t
