@@ -18,6 +18,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="override one config key (repeatable), e.g. --set admittance.mass_kg=[0.3,0.3,0.3]")
 
 
+SIGNING_KEY_HELP = "MAVLink 2 signing key file (from `groundstation keygen`; default [link] signing_key_file)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="groundstation", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -30,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-takeoff", action="store_true", help="connect and stream, but do not take off")
     d.add_argument("--duration", type=float, metavar="S", help="land after S seconds")
     d.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
+    d.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP)
 
     m = sub.add_parser("demo", help="fly the built-in simulated vehicle on a scenario")
     _common(m)
@@ -44,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--link", choices=LINK_KINDS, default="mavlink", help="vehicle link implementation")
     m.add_argument("--mocap", choices=DEMO_MOCAP_KINDS, default="sim",
                    help="which pose stream of the simulated vehicle to fly on")
+    m.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP + "; the simulated vehicle gets it too")
+
+    k = sub.add_parser("keygen", help="create a MAVLink 2 signing key file (32 random bytes, mode 0600)")
+    k.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
 
     r = sub.add_parser("reproduce", help="fly a paper experiment on the simulated vehicle and draw its figure")
     _common(r)
@@ -68,7 +76,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.command == "keygen":
+            from groundstation.link.signing import write_new_key
+
+            write_new_key(args.file)
+            print(f"wrote a new 32-byte signing key to {args.file} (mode 0600); give the same file to the vehicle",
+                  file=sys.stderr)
+            return 0
         cfg = config.load(args.config, args.set)
+        if getattr(args, "signing_key", None):
+            cfg = cfg.replace("link", signing_key_file=args.signing_key)
         if args.command == "daemon":
             from groundstation import daemon
 

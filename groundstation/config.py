@@ -8,6 +8,7 @@ so a wrong key, type or range is caught before anything flies, as one line that 
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -92,12 +93,40 @@ class MissionConfig:
 
 
 @dataclass(frozen=True)
+class SafetyConfig:
+    mocap_coast_s: float = _range(0.0, 1.0)
+    mocap_loss_action: str = field()
+    max_pose_age_s: float = _range(0.0, 1.0, open_lo=True)
+    max_speed_m_s: float = _range(0.1, 100.0)
+    link_lost_s: float = _range(0.1, 30.0)
+    geofence_min_ned_m: Vec3 = _range(-1000.0, 1000.0)
+    geofence_max_ned_m: Vec3 = _range(-1000.0, 1000.0)
+    wall_decel_m_s2: float = _range(0.1, 20.0)
+    max_ref_speed_m_s: float = _range(0.05, 20.0)
+    max_ref_accel_m_s2: float = _range(0.1, 50.0)
+    max_force_n: float = _range(0.1, 100.0)
+    max_nis: float = _range(1.0, 1e6)
+    outlier_time_s: float = _range(0.0, 10.0)
+    estimator_hold_s: float = _range(0.0, 10.0)
+
+
+MOCAP_LOSS_ACTIONS = ("px4_land", "offboard_land")
+
+
+@dataclass(frozen=True)
 class LinkConfig:
     url: str = field()
     gcs_sysid: int = _range(1, 255)
     gcs_compid: int = _range(0, 255)
     heartbeat_timeout_s: float = _range(0.1, 120.0)
     forward_odometry: bool = field()
+    signing_key_file: str = field()  # "" = no MAVLink 2 signing
+
+    def __post_init__(self) -> None:
+        if self.signing_key_file:  # missing, not 32 bytes, group/world-accessible: one line, before anything flies
+            from groundstation.link.signing import read_key
+
+            read_key(self.signing_key_file)
 
 
 @dataclass(frozen=True)
@@ -105,6 +134,10 @@ class MocapConfig:
     kind: str = field()
     address: str = field()
     body_name: str = field()
+    up_axis: str = field()
+    qualisys_latency_s: float = _range(0.0, 1.0)
+    natnet_local_address: str = field()
+    natnet_multicast_group: str = field()
 
 
 @dataclass(frozen=True)
@@ -120,6 +153,7 @@ class Config:
     admittance: AdmittanceConfig
     switching: SwitchingConfig
     mission: MissionConfig
+    safety: SafetyConfig
     link: LinkConfig
     mocap: MocapConfig
     log: LogConfig
@@ -129,7 +163,8 @@ class Config:
         return _build(_merge(dataclasses.asdict(self), {section: values}, "--set"), "--set")
 
 
-MOCAP_KINDS = ("sim",)
+MOCAP_KINDS = ("sim", "qualisys", "natnet", "libmotioncapture", "vehicle")
+MOCAP_UP_AXES = ("auto", "y", "z")
 
 
 def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
@@ -247,5 +282,30 @@ def _cross_check(cfg: Config) -> None:
         raise ConfigError(f"[vehicle] hover_thrust = {cfg.vehicle.hover_thrust} must lie between the controller's thrust limits")
     if cfg.mocap.kind not in MOCAP_KINDS:
         raise ConfigError(f"[mocap] kind = {cfg.mocap.kind!r}: expected one of {', '.join(MOCAP_KINDS)}")
+    _check_mocap(cfg.mocap)
+    sf = cfg.safety
+    if sf.mocap_loss_action not in MOCAP_LOSS_ACTIONS:
+        raise ConfigError(f"[safety] mocap_loss_action = {sf.mocap_loss_action!r}: expected one of {', '.join(MOCAP_LOSS_ACTIONS)}")
+    if any(lo >= hi for lo, hi in zip(sf.geofence_min_ned_m, sf.geofence_max_ned_m)):
+        raise ConfigError(f"[safety] geofence_min_ned_m = {list(sf.geofence_min_ned_m)} must be below geofence_max_ned_m = {list(sf.geofence_max_ned_m)} on every axis")
+    if sf.max_force_n <= cfg.switching.threshold_n:
+        raise ConfigError(f"[safety] max_force_n = {sf.max_force_n} must be above [switching] threshold_n = {cfg.switching.threshold_n}")
     if cfg.mission.min_height_m >= cfg.mission.takeoff_height_m:
         raise ConfigError(f"[mission] min_height_m = {cfg.mission.min_height_m} must be below takeoff_height_m")
+
+
+def _check_mocap(m: MocapConfig) -> None:
+    if m.up_axis not in MOCAP_UP_AXES:
+        raise ConfigError(f"[mocap] up_axis = {m.up_axis!r}: expected one of {', '.join(MOCAP_UP_AXES)}")
+    try:
+        ipaddress.IPv4Address(m.natnet_local_address)
+    except ValueError:
+        raise ConfigError(f"[mocap] natnet_local_address = {m.natnet_local_address!r}: expected an IPv4 address") from None
+    if m.natnet_multicast_group:
+        try:
+            multicast = ipaddress.IPv4Address(m.natnet_multicast_group).is_multicast
+        except ValueError:
+            multicast = False
+        if not multicast:
+            raise ConfigError(f"[mocap] natnet_multicast_group = {m.natnet_multicast_group!r}: expected an IPv4 "
+                              "multicast address (224.0.0.0/4), or \"\" for unicast")

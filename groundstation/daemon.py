@@ -1,6 +1,7 @@
 """The headless offboard daemon: take off, hold with admittance armed, land on a signal.
 
-SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disarm).
+SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disarm), and so does
+SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resume).
 With `json_status` it prints one status object per line, once a second.
 """
 
@@ -39,7 +40,10 @@ def _print_event(t: float, text: str) -> None:
 async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
     """Fly until the duration ends or a signal arrives; returns the process exit code."""
     log = FlightLog(cfg.log.dir, opts.log_stem)
-    rt = Runtime(cfg, open_link(cfg, opts.link, opts.vehicle_url), open_adapter(cfg, opts.mocap), log, _print_event)
+    link = open_link(cfg, opts.link, opts.vehicle_url)  # signs with [link] signing_key_file, if set
+    if hasattr(link, "on_frame"):
+        link.on_frame = log.mavlink  # the raw MAVLink stream, both directions, into the flight's .tlog
+    rt = Runtime(cfg, link, open_adapter(cfg, opts.mocap), log, _print_event)
     stop = asyncio.Event()
     signals = {"count": 0}
     loop = asyncio.get_running_loop()
@@ -54,6 +58,8 @@ async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, on_signal, sig.name)
+    loop.add_signal_handler(signal.SIGUSR1, lambda: asyncio.ensure_future(rt.resume()))
+    loop.add_signal_handler(signal.SIGUSR2, lambda: asyncio.ensure_future(rt.kill()))
     status_task = asyncio.create_task(_status_printer(rt, opts.json_status))
     code = 0
     try:
@@ -78,7 +84,7 @@ async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
         code = 1
     finally:
         status_task.cancel()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
             loop.remove_signal_handler(sig)
         await rt.close()
     _print_event(0, f"flight log: {log.path}")

@@ -65,6 +65,23 @@ class DemoResult:
     report: dict
 
 
+def _sim_pose_server(opts: DemoOptions) -> list[str]:
+    """The simulated vehicle's flag that serves its pose as `--mocap qualisys|natnet` reads it."""
+    if opts.mocap in ("qualisys", "natnet"):
+        return [f"--{opts.mocap}", f"127.0.0.1:{opts.mocap_port}"]  # TCP for QTM; NatNet's UDP ignores the sim stream
+    return []
+
+
+def _demo_mocap(opts: DemoOptions) -> dict:
+    """[mocap] keys for the ground station: which of the simulated vehicle's pose streams it reads."""
+    if opts.mocap == "vehicle":
+        return {"kind": "vehicle"}  # its own telemetry over the vehicle link
+    keys = {"kind": opts.mocap, "address": f"127.0.0.1:{opts.mocap_port}"}
+    if opts.mocap == "natnet":
+        keys["natnet_multicast_group"] = ""  # unicast on the loopback interface
+    return keys
+
+
 async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     path = scenario_path(opts.scenario)
     out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
@@ -75,6 +92,9 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
            "--sysid", str(cfg.vehicle.sysid)]
     if opts.sim_config:
         cmd += ["--config", opts.sim_config]
+    if cfg.link.signing_key_file:  # the vehicle signs with the same key
+        cmd += ["--signing-key", cfg.link.signing_key_file]
+    cmd += _sim_pose_server(opts)
     sim = await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE)
     try:
         ready = await asyncio.wait_for(sim.stdout.readline(), 20.0)
@@ -82,7 +102,7 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
             raise ConfigError(f"simulated vehicle did not start: {ready.decode().strip()}")
         print(ready.decode().strip(), file=sys.stderr, flush=True)
         duration = opts.duration_s or scenario_end_s(path) + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S
-        cfg = cfg.replace("mocap", kind="sim", address=f"127.0.0.1:{opts.mocap_port}")
+        cfg = cfg.replace("mocap", **_demo_mocap(opts))
         dopts = daemon.DaemonOptions(vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}", link=opts.link,
                                      duration_s=duration, json_status=opts.json_status, log_stem="flight")
         cfg = cfg.replace("log", dir=str(out))

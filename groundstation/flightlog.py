@@ -1,6 +1,17 @@
-"""The flight log: one CSV of the estimator/controller per run plus a text file of events.
+"""The flight log: per run, in open formats, written as the flight goes (each flushed at least once a
+second, so a crash or a `kill -9` loses at most the last second):
 
-Columns (units in the names; frames: world NED, body FRD):
+  STEM.csv         the estimator/controller, one row per control tick (columns below)
+  STEM.events.txt  one line per event (mode switch, command and ack, failsafe, ...):
+                   `t_s text`, t_s on the monotonic clock like the CSV; line-buffered
+  STEM.tlog        the raw MAVLink 2 stream, both directions, in the standard telemetry-log format
+                   that pymavlink (`mavutil.mavlink_connection("STEM.tlog")`, mavlogdump.py) and
+                   QGroundControl read: each frame as on the wire (signature included when signed),
+                   prefixed with its UNIX time in µs as a big-endian uint64 (pymavlink's convention:
+                   the two lowest bits are 0). Frames we send and frames the link accepted; not
+                   malformed, unknown or signature-rejected ones (the link only counts those).
+
+CSV columns (units in the names; frames: world NED, body FRD):
   t_s                 monotonic clock (time.monotonic(); the simulator's truth log uses the same clock)
   mode                ground-station mode (idle, takeoff, calibrating, position, interaction, landing, ...)
   x_m y_m z_m         estimated position, NED
@@ -21,6 +32,7 @@ Rows are kept as numbers on the control path and formatted when flushed, at leas
 
 from __future__ import annotations
 
+import struct
 import time
 from pathlib import Path
 
@@ -40,8 +52,12 @@ class FlightLog:
         stem = stem or time.strftime("flight-%Y%m%d-%H%M%S")
         self.path = self.dir / f"{stem}.csv"
         self.events_path = self.dir / f"{stem}.events.txt"
+        self.tlog_path = self.dir / f"{stem}.tlog"
         self._csv = self.path.open("w", buffering=1 << 16)
         self._events = self.events_path.open("w", buffering=1)
+        self._tlog = None  # opened by the first frame (a link that has none writes no .tlog)
+        self._tlog_flushed = time.monotonic()
+        self._closed = False
         self._csv.write(",".join(COLUMNS) + "\n")
         self._rows: list[tuple] = []
         self._last_flush = time.monotonic()
@@ -57,6 +73,18 @@ class FlightLog:
     def event(self, t_s: float, text: str) -> None:
         self._events.write(f"{t_s:.3f} {text}\n")
 
+    def mavlink(self, frame: bytes) -> None:
+        """Append one raw MAVLink frame (sent or received) to the .tlog."""
+        if self._tlog is None:
+            if self._closed:
+                return
+            self._tlog = self.tlog_path.open("wb", buffering=1 << 16)
+        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6) & ~3) + frame)
+        now = time.monotonic()
+        if now - self._tlog_flushed >= FLUSH_S:
+            self._tlog.flush()
+            self._tlog_flushed = now
+
     def flush(self) -> None:
         lines = []
         for row in self._rows:
@@ -67,11 +95,18 @@ class FlightLog:
         self._csv.flush()
         self._rows.clear()
         self._last_flush = time.monotonic()
+        if self._tlog is not None:
+            self._tlog.flush()
+            self._tlog_flushed = self._last_flush
 
     def close(self) -> None:
         self.flush()
         self._csv.close()
         self._events.close()
+        self._closed = True
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
 
 
 def read(path: str | Path) -> dict[str, list]:

@@ -142,3 +142,22 @@ def yaw_of(q: np.ndarray) -> float:
 def wrap_pi(angle: np.ndarray | float) -> np.ndarray | float:
     """Angle wrapped into [−π, π)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+# ---- motion-capture frames --------------------------------------------------------------------
+# A mocap system's world and body axes, expressed in NED / FRD: v_ned = C v_mocap. Both are proper
+# rotations (det +1), so a rigid body defined in the mocap software with its axes along the world's
+# (vehicle level, nose along the mocap +x axis) gets the same matrix for its body axes (→ FRD).
+Z_UP_TO_NED = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # x fwd, y left, z up (Qualisys, Vicon)
+Y_UP_TO_NED = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # x, y up, z (OptiTrack Motive default)
+
+
+def mocap_to_ned(c: np.ndarray, position: np.ndarray, q_body_to_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A mocap pose (position and body→world quaternion in the system's axes) in NED / FRD.
+
+    p_ned = C p and R_frd→ned = C R C^T, i.e. q' = q_C ⊗ q ⊗ q_C*: for a proper C this keeps w and
+    rotates the quaternion's vector part by C (PX4's Y-up recipe x=x, y=z, z=−y on both)."""
+    c = np.asarray(c, float)
+    q_c = rotmat_to_quat(c)
+    q = quat_mul(quat_mul(q_c, np.asarray(q_body_to_world, float)), quat_conj(q_c))
+    return c @ np.asarray(position, float), quat_normalize(q)

@@ -21,14 +21,14 @@ from groundstation.control.position import PositionController, Reference, attitu
 from groundstation.control.switching import SwitchingRule
 from groundstation.estimation import ForceEstimator
 from groundstation.mission import Descent, Ramp, TouchdownDetector
+from groundstation.safety import Envelope, EstimatorWatch, PoseGate
 from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
 
 GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
-SETTLE_S = 0.5
+SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
 LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
-HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift  # after calibration, before the switching rule is trusted
-MOCAP_TIMEOUT_S = 0.25
+HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
 FAILSAFE_THRUST_OF_HOVER = 0.9  # sinks at roughly 1 m/s² below hover: a slow, level descent
 
 
@@ -57,6 +57,8 @@ class LoopStatus:
     pose_age_s: float
     poses_fused: int
     poses_rejected: int
+    tilt_deg: float  # of the commanded thrust axis
+    failsafe_reason: str
 
 
 class CommandHistory:
@@ -119,7 +121,14 @@ class ControlLoop:
         self._pred = None  # the last tick's latency-compensated state, and the filter's own
         self._est = None
         self.poses_fused = 0
-        self.poses_rejected = 0
+        self.gate = PoseGate(cfg.safety)
+        self.envelope = Envelope(cfg.safety)
+        self._watch = EstimatorWatch(cfg.safety)
+        self._estimator_bad_since: float | None = None
+        self._force_fault = False
+        self._at_wall = False
+        self._gap_ticks = 0
+        self.failsafe_reason = ""
 
     # ---- operator / runtime requests -------------------------------------------------------
     def takeoff(self, now_s: float) -> bool:
@@ -127,6 +136,7 @@ class ControlLoop:
             return False
         st = self.estimator.predicted(now_s)
         self._ground_z = float(st.position_ned_m[2])
+        self.envelope.set_floor(self._ground_z - self.cfg.mission.min_height_m)
         self._yaw = frames.yaw_of(st.q_frd_to_ned)
         goal = st.position_ned_m - np.array([0.0, 0.0, self.cfg.mission.takeoff_height_m])
         self._ramp = Ramp(now_s, st.position_ned_m, goal, self.cfg.mission.takeoff_speed_m_s, self._yaw)
@@ -170,16 +180,43 @@ class ControlLoop:
         self.events.append((now_s, f"hover thrust {hover_thrust:.3f} ({source})"))
 
     def enter_failsafe(self, now_s: float, reason: str) -> None:
-        if self.mode != Mode.FAILSAFE:
+        """Give the vehicle to its autopilot's own landing (the runtime asks PX4 for AUTO.LAND);
+        meanwhile keep it level and sinking slowly in case the autopilot stays in OFFBOARD."""
+        if self.mode not in (Mode.FAILSAFE, Mode.LANDED, Mode.IDLE):
             self.switching.reset()
+            self.failsafe_reason = reason
             self._set_mode(now_s, Mode.FAILSAFE, f"failsafe: {reason}")
+
+    def link_lost(self, now_s: float, reason: str) -> None:
+        """Stop commanding: nothing is sent until the operator resumes (the vehicle's own offboard
+        failsafe takes over meanwhile)."""
+        if self.mode not in (Mode.LINK_LOST, Mode.IDLE, Mode.LANDED):
+            self.switching.reset()
+            self.failsafe_reason = reason
+            self._set_mode(now_s, Mode.LINK_LOST, f"link lost: {reason}; waiting for the operator")
+
+    def resume(self, now_s: float, vehicle: VehicleStatus) -> bool:
+        """The operator's explicit go-ahead after a link loss: on the ground it is over, in the air
+        the vehicle is held where it is now (the runtime then re-enters OFFBOARD)."""
+        if self.mode != Mode.LINK_LOST or self._est_t_s is None:
+            return False
+        if not vehicle.armed or vehicle.landed_state == LandedState.ON_GROUND:
+            self._set_mode(now_s, Mode.LANDED, "resumed: the vehicle is on the ground")
+            return True
+        here = self.estimator.predicted(now_s).position_ned_m
+        self.admittance.reset(here)
+        self._hold = here.copy()
+        self._braking = False
+        self._set_mode(now_s, Mode.POSITION, "resumed by the operator: holding " + _fmt(here))
+        return True
 
     def landed_by_vehicle(self, now_s: float) -> None:
         if self.mode != Mode.LANDED:
             self._set_mode(now_s, Mode.LANDED, "landed (vehicle)")
 
     # ---- the tick --------------------------------------------------------------------------
-    def step(self, pose: Pose | None, now_s: float, vehicle: VehicleStatus) -> Command:
+    def step(self, pose: Pose | None, now_s: float, vehicle: VehicleStatus) -> Command | None:
+        """One tick; the command to send, or None while the link is lost (send nothing)."""
         if pose is not None:
             self._fuse(pose)
         dt = 0.0 if self._last_step_s is None else min(max(now_s - self._last_step_s, 0.0), 0.1)
@@ -194,8 +231,10 @@ class ControlLoop:
             self.estimator.reset_force()  # resting on the floor: its reaction is not a push
             self._est = self.estimator.state()
             return self._send(Command.idle(now_s))
-        if now_s - self._last_pose_t_s > MOCAP_TIMEOUT_S and self.mode != Mode.FAILSAFE:
-            self.enter_failsafe(now_s, f"no mocap pose for {now_s - self._last_pose_t_s:.2f} s")
+        if self.mode == Mode.LINK_LOST:
+            self._est = self.estimator.state()
+            return None
+        self._check_mocap(now_s)
         if self.mode == Mode.FAILSAFE:
             self._est = self.estimator.state()
             return self._send(self._blind_descent(now_s, st.q_frd_to_ned))
@@ -205,6 +244,9 @@ class ControlLoop:
             self.estimator.reset_force()  # ground contact is not a push
         est = self._est = self.estimator.state()
         force = est.force_ned_n - self.force_offset_ned_n
+        self._check_estimator(now_s, est)
+        if self.mode == Mode.FAILSAFE:
+            return self._send(self._blind_descent(now_s, st.q_frd_to_ned))
 
         self._advance_mission(now_s, dt, st, force, vehicle)
         compensate = self.mode in (Mode.TAKEOFF, Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
@@ -255,7 +297,9 @@ class ControlLoop:
                                if self.admittance_enabled else "position hold")
         elif self.mode in (Mode.POSITION, Mode.INTERACTION):
             norm = float(np.linalg.norm(force))
-            interacting = self.switching.update(now_s, norm) if self.admittance_enabled else False
+            self._check_force(now_s, norm)
+            listening = self.admittance_enabled and not self._force_fault and self._estimator_bad_since is None
+            interacting = self.switching.update(now_s, norm) if listening else False
             if interacting and self.mode == Mode.POSITION:
                 self._braking = False
                 self._set_mode(now_s, Mode.INTERACTION, f"interaction: |f| = {norm:.2f} N")
@@ -264,7 +308,7 @@ class ControlLoop:
                 self._set_mode(now_s, Mode.POSITION, f"position: |f| = {norm:.2f} N")
             hold = Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw)
             if self.mode == Mode.INTERACTION:
-                self.admittance.admit(dt, force, hold)
+                self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), hold)
             elif self._braking:
                 if self.admittance.brake(dt):
                     self._braking = False
@@ -272,7 +316,7 @@ class ControlLoop:
                     self.events.append((now_s, "holding at " + _fmt(self._hold)))
             else:
                 self.admittance.track(hold)
-            self.admittance.limit_floor(self._ground_z - m.min_height_m)
+            self._keep_in_envelope(now_s, dt)
         elif self.mode == Mode.LANDING:
             self.admittance.track(self._descent.at(now_s))
             fraction = self._last_cmd.thrust_norm / self.hover_thrust
@@ -280,6 +324,56 @@ class ControlLoop:
             if self._touchdown.update(now_s, float(st.position_ned_m[2]), float(st.velocity_ned_m_s[2]),
                                       fraction) or (landed_flag and now_s - self._phase_t0 > 1.0):
                 self._set_mode(now_s, Mode.LANDED, "touchdown")
+
+    def _check_mocap(self, now_s: float) -> None:
+        """Coast on the prediction through a short gap; beyond it, land. The gap must be seen on two
+        ticks in a row, so one late tick after an event-loop stall is not a lost mocap."""
+        gap = now_s - self._last_pose_t_s
+        self._gap_ticks = self._gap_ticks + 1 if gap > self.cfg.safety.mocap_coast_s else 0
+        if self._gap_ticks < 2 or self.mode in (Mode.FAILSAFE, Mode.LANDING):
+            return
+        reason = f"no mocap pose for {gap:.2f} s"
+        if self.cfg.safety.mocap_loss_action == "offboard_land":
+            self.failsafe_reason = reason
+            self.events.append((now_s, f"{reason}: landing on dead reckoning"))
+            self.land(now_s)
+        else:
+            self.enter_failsafe(now_s, reason)
+
+    def _check_estimator(self, now_s: float, est) -> None:
+        """Distrusted estimator: hold (no admittance); still bad after estimator_hold_s: land."""
+        if self.mode not in (Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION):
+            return
+        bad = self._watch.update(now_s, bool(est.healthy), float(self._nis))
+        if bad and self._estimator_bad_since is None:
+            self._estimator_bad_since = now_s
+            self.events.append((now_s, f"estimator unhealthy (NIS {self._nis:.0f}): holding"))
+            self.hold(now_s)
+        elif bad and now_s - self._estimator_bad_since >= self.cfg.safety.estimator_hold_s:
+            self.enter_failsafe(now_s, f"estimator unhealthy for {now_s - self._estimator_bad_since:.1f} s")
+        elif not bad and self._estimator_bad_since is not None:
+            self._estimator_bad_since = None
+            self.events.append((now_s, "estimator healthy again"))
+
+    def _check_force(self, now_s: float, norm_n: float) -> None:
+        """An estimate beyond what a hand would apply is a collision or a fault, not a push."""
+        if norm_n > self.cfg.safety.max_force_n and not self._force_fault:
+            self._force_fault = True
+            self.events.append((now_s, f"|f| = {norm_n:.1f} N > {self.cfg.safety.max_force_n:g} N: "
+                                       "treated as a collision, holding"))
+            self.hold(now_s)
+        elif self._force_fault and norm_n < self.switching.cfg.threshold_n:
+            self._force_fault = False
+            self.switching.reset()
+            self.events.append((now_s, "force back below the threshold: admittance armed again"))
+
+    def _keep_in_envelope(self, now_s: float, dt_s: float) -> None:
+        a = self.admittance
+        a.position_ned_m, a.velocity_ned_m_s, a.accel_ned_m_s2, touched = self.envelope.limit(
+            a.position_ned_m, a.velocity_ned_m_s, a.accel_ned_m_s2, self.mode == Mode.INTERACTION, dt_s)
+        if touched and not self._at_wall:
+            self.events.append((now_s, "reference at the geofence: " + _fmt(a.position_ned_m)))
+        self._at_wall = touched
 
     def _finish_calibration(self, now_s: float) -> None:
         forces = np.array([f for f, _ in self._calib])
@@ -297,22 +391,14 @@ class ControlLoop:
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))
 
     def _fuse(self, pose: Pose) -> None:
-        if not (np.all(np.isfinite(pose.position_ned_m)) and np.all(np.isfinite(pose.q_frd_to_ned))
-                and abs(np.linalg.norm(pose.q_frd_to_ned) - 1.0) < 1e-3):
-            self.poses_rejected += 1
+        if self.gate.check(pose) is not None:
             return
         if self._est_t_s is None:
             self.estimator.initialize(pose, pose.t_s)
-            self._est_t_s = pose.t_s
-            self._last_pose_t_s = pose.t_s
-            self.poses_fused += 1
-            return
-        if pose.t_s <= self._est_t_s:
-            self.poses_rejected += 1  # out of order or duplicate: its moment has passed
-            return
-        u, w = self._history.mean(self._est_t_s, pose.t_s)
-        self.estimator.predict(pose.t_s, u * frames.GRAVITY_M_S2 / self.hover_thrust, w)
-        _, self._nis = self.estimator.update(pose)
+        else:
+            u, w = self._history.mean(self._est_t_s, pose.t_s)
+            self.estimator.predict(pose.t_s, u * frames.GRAVITY_M_S2 / self.hover_thrust, w)
+            _, self._nis = self.estimator.update(pose)
         self._est_t_s = pose.t_s
         self._last_pose_t_s = pose.t_s
         self.poses_fused += 1
@@ -349,7 +435,8 @@ class ControlLoop:
             thrust_norm=self._last_cmd.thrust_norm, rates_frd_rad_s=self._last_cmd.rates_frd_rad_s,
             hover_thrust=self.hover_thrust, estimator_healthy=bool(est.healthy) if ready else False,
             nis=float(self._nis), pose_age_s=now_s - self._last_pose_t_s,
-            poses_fused=self.poses_fused, poses_rejected=self.poses_rejected,
+            poses_fused=self.poses_fused, poses_rejected=sum(self.gate.rejected.values()),
+            tilt_deg=math.degrees(self._tilt), failsafe_reason=self.failsafe_reason,
         )
 
 

@@ -22,7 +22,6 @@ from groundstation.mocap.base import MocapAdapter
 from groundstation.types import Mode
 
 STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 wants > 2 Hz for 1 s before it accepts OFFBOARD
-LINK_LOST_S = 1.0  # silence from the vehicle (it streams telemetry at tens of Hz) that means a lost link
 
 
 class FlightError(RuntimeError):
@@ -35,6 +34,8 @@ class Runtime:
         self.cfg = cfg
         self.link = link
         self.mocap = mocap
+        if hasattr(mocap, "bind_link"):
+            mocap.bind_link(link)  # a pose source that reads the vehicle's own telemetry (--mocap vehicle)
         self.loop = ControlLoop(cfg)
         self.log = log
         self.on_event = on_event
@@ -112,6 +113,23 @@ class Runtime:
             return False
         return True
 
+    async def resume(self) -> bool:
+        """The operator's go-ahead after a link loss: hold where the vehicle is and take OFFBOARD
+        back (the setpoint stream restarts first, as PX4 requires)."""
+        if not self.loop.resume(time.monotonic(), self.link.status):
+            return False
+        if self.loop.mode == Mode.LANDED:
+            self._was_flying = False
+            self._landed.set()
+            return True
+        await asyncio.sleep(STREAM_BEFORE_OFFBOARD_S)
+        ok = await self.link.set_offboard()
+        self._event("OFFBOARD taken back" if ok else "OFFBOARD refused after resume: landing")
+        if not ok:
+            self.loop.enter_failsafe(time.monotonic(), "OFFBOARD refused after resume")
+        self._asked_px4_land = False
+        return ok
+
     async def kill(self) -> None:
         """Forced disarm: the motors stop wherever the vehicle is."""
         self._event("KILL: forced disarm")
@@ -123,7 +141,8 @@ class Runtime:
     async def _pose_task(self) -> None:
         async for pose in self.mocap:
             self._tick(pose)
-            if self.cfg.link.forward_odometry:
+            # never the vehicle's own estimate back to it as external vision
+            if self.cfg.link.forward_odometry and getattr(self.mocap, "forwards_as_vision", True):
                 self.link.send_pose(pose)
             self._first_pose.set()
 
@@ -137,7 +156,8 @@ class Runtime:
     def _tick(self, pose) -> None:
         now = time.monotonic()
         cmd = self.loop.step(pose, now, self.link.status)
-        self.link.send(cmd)
+        if cmd is not None:
+            self.link.send(cmd)
         self._last_tick_s = now
         self.ticks += 1
         if self.log is not None:
@@ -149,13 +169,14 @@ class Runtime:
         """React to what the loop and the vehicle report: land requests, touchdown, disarm."""
         loop, vehicle = self.loop, self.link.status
         flying = loop.mode not in (Mode.IDLE, Mode.LANDED)
-        if flying and vehicle.connected and now - vehicle.last_rx_t_s > LINK_LOST_S:
-            loop.enter_failsafe(now, f"nothing heard from the vehicle for {now - vehicle.last_rx_t_s:.1f} s")
+        silence = now - vehicle.last_rx_t_s
+        if flying and vehicle.connected and silence > self.cfg.safety.link_lost_s:
+            loop.link_lost(now, f"nothing heard from the vehicle for {silence:.1f} s")
         if loop.mode == Mode.FAILSAFE and not self._asked_px4_land:
             self._asked_px4_land = True
             self._spawn(self._ask_px4_land())
         if flying and self._was_flying and vehicle.connected and not vehicle.armed \
-                and loop.mode not in (Mode.TAKEOFF,):
+                and loop.mode not in (Mode.TAKEOFF, Mode.LINK_LOST):
             loop.landed_by_vehicle(now)
         if loop.mode == Mode.LANDED and self._was_flying:
             if vehicle.armed and self._disarm_task is None:
@@ -213,5 +234,6 @@ class Runtime:
             "mocap_rate_hz": round(self.mocap.stats.rate_hz, 1), "pose_age_s": round(s.pose_age_s, 4),
             "heartbeat_age_s": round(now - v.heartbeat_t_s, 3) if v.connected else None,
             "estimator_healthy": s.estimator_healthy, "nis": round(s.nis, 3),
+            "failsafe_reason": s.failsafe_reason, "poses_rejected": dict(self.loop.gate.rejected),
             "link": dict(v.counters), "mocap": self.mocap.stats.as_dict(),
         }

@@ -46,7 +46,8 @@ class Mode(str, Enum):
     INTERACTION = "interaction"  # the admittance controller shapes the reference
     LANDING = "landing"
     LANDED = "landed"
-    FAILSAFE = "failsafe"
+    FAILSAFE = "failsafe"  # the autopilot is asked to land by itself
+    LINK_LOST = "link-lost"  # nothing is commanded until the operator resumes
 
 
 class LandedState(int, Enum):

@@ -29,6 +29,7 @@ mavlink = mavutil.mavlink
 
 from sim_bridge.mocap import MocapFrame, pack_mocap_datagram  # noqa: E402
 from sim_bridge.params import SimConfig, SimConfigError, validate_value  # noqa: E402
+from sim_bridge import signing  # noqa: E402
 from sim_bridge.scenario import Scenario  # noqa: E402
 from sim_bridge.simulation import Simulation  # noqa: E402
 from sim_bridge.truthlog import TruthLog  # noqa: E402
@@ -134,10 +135,15 @@ class SimVehicle:
                 "mocap_send_errors",
                 "hand_datagrams",
                 "hand_bad_packets",
+                "datagrams",  # MAVLink datagrams received ...
+                "rejected_datagrams",  # ... of which nothing passed the parser (malformed, unknown, signature)
+                "unknown_messages",  # frames of a message id the dialect does not know (dropped)
+                *("bad_signature", "replayed", "unsigned_rejected"),  # with a signing key (sim_bridge.signing)
             ),
             0,
         )
         self.external_vision: ExternalVision | None = None
+        self.signing_key: bytes | None = None  # MAVLink 2 signing key (sim_bridge.signing): set before start()
         self._truth_log_path = truth_log_path
         self._truth_log: TruthLog | None = None
         self._param_names = list(self.sim.autopilot.px4)
@@ -149,6 +155,9 @@ class SimVehicle:
         self._hand_address = hand_address
         self._hand_sock: socket.socket | None = None
         self._hand_until_s: float | None = None  # sim time at which the hand force lapses
+        # The mocap pose also served as a real system serves it (sim_bridge.mocap_servers:
+        # QualisysServer, NatNetServer): set before start(); each gets every frame at its send time.
+        self.pose_servers: list[Any] = []
         self._tasks: list[asyncio.Task] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0_s = 0.0
@@ -175,6 +184,8 @@ class SimVehicle:
             self._truth_log = TruthLog(self._truth_log_path, self._mono0_s)
             self.sim.truth_sink = self._truth_log.write
         self._conn = mavutil.mavlink_connection(self.config.mavlink.url, source_system=self.sysid, source_component=self.compid)
+        if self.signing_key is not None:
+            signing.setup(self._conn, self.signing_key, self.stats)
         host, _, port = self.config.mocap.address.rpartition(":")
         self._mocap_addr = (host, int(port))
         self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -187,6 +198,8 @@ class SimVehicle:
             self._hand_sock.setblocking(False)
             self._hand_sock.bind((host or "127.0.0.1", int(port)))
             self._loop.add_reader(self._hand_sock.fileno(), self._on_hand_readable)
+        for server in self.pose_servers:
+            await server.start(lambda: time.monotonic() - self._mono0_s)
         now = self._loop.time()
         self._next_send_s = dict.fromkeys(STREAM_RATE_KEYS, now)
         self._next_send_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = now + (self._intervals_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] or 0.0)
@@ -207,6 +220,8 @@ class SimVehicle:
         if self._mocap_sock is not None:
             self._mocap_sock.close()
             self._mocap_sock = None
+        for server in self.pose_servers:
+            await server.stop()
         if self._hand_sock is not None:
             self._loop.remove_reader(self._hand_sock.fileno())
             self._hand_sock.close()
@@ -287,6 +302,8 @@ class SimVehicle:
     def _send_mocap(self, frame: MocapFrame) -> None:
         if self._mocap_sock is None:
             return
+        for server in self.pose_servers:
+            server.publish(frame)
         datagram = pack_mocap_datagram(frame, self._unix0_s + frame.capture_t_s, self.config.mocap.body_name)
         try:
             self._mocap_sock.sendto(datagram, self._mocap_addr)
@@ -299,32 +316,59 @@ class SimVehicle:
         self._sync()
         for _ in range(MAX_MESSAGES_PER_WAKEUP):
             try:
-                msg = self._conn.recv_msg()
-            except Exception:  # pymavlink raises on some garbage even with robust parsing
-                self.stats["bad_packets"] += 1
-                continue
-            if msg is None:
-                self._discard_partial_frame()
+                data, addr = self._conn.port.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
                 return
+            except OSError:  # e.g. ECONNREFUSED while nobody listens
+                self.stats["bad_packets"] += 1
+                return
+            self._on_datagram(data, addr)
+
+    def _on_datagram(self, data: bytes, addr: Any) -> None:
+        """Parse one datagram on its own: bad bytes count once in bad_packets, whatever their number."""
+        self.stats["datagrams"] += 1
+        try:
+            msgs = self._conn.mav.parse_buffer(data) or []
+            bad = False
+        except Exception:  # pymavlink raises on some garbage even with robust parsing
+            msgs, bad = [], True
+        bad |= self._discard_partial_frame()
+        passed = False
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                bad |= msg.reason != "Invalid signature"  # signature rejections: counted by sim_bridge.signing
+                continue
+            if isinstance(msg, mavlink.MAVLink_unknown):  # unknown ids bypass CRC and signature checks
+                self.stats["unknown_messages"] += 1
+                continue
+            passed = True
             try:
                 self._handle(msg)
             except Exception:
                 self.stats["handler_errors"] += 1
                 log.exception("error handling %s", msg)
+        if bad:
+            self.stats["bad_packets"] += 1
+        if not passed:
+            self.stats["rejected_datagrams"] += 1
+        elif self._conn.udp_server:  # udpin: answer whoever sent a valid frame (pymavlink's clients)
+            self._conn.clients.add(addr)
+            self._conn.clients_last_alive[addr] = time.time()
 
-    def _discard_partial_frame(self) -> None:
-        """Drop the bytes of an unfinished frame once the socket is drained.
+    def _discard_partial_frame(self) -> bool:
+        """Drop the bytes of an unfinished frame left by a datagram; True if there were any.
 
         pymavlink parses UDP as one byte stream; a datagram cut short (or a stray start byte) would
-        otherwise swallow the start of the next, valid datagrams. A UDP sender never splits a frame
+        otherwise swallow the start of the next, valid datagram. A UDP sender never splits a frame
         across datagrams, so leftover bytes here are garbage.
         """
         parser = self._conn.mav
-        if parser.buf_len() > 0:
-            self.stats["bad_packets"] += 1
-            parser.buf = bytearray()
-            parser.buf_index = 0
-            parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        if parser.buf_len() == 0:
+            return False
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return True
 
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()

@@ -93,6 +93,7 @@ class Lockstep:
     def _tick(self, pose: Pose, force_true: np.ndarray) -> None:
         self.vehicle.landed_state = LandedState.ON_GROUND if self.quad.on_ground else LandedState.IN_AIR
         cmd = self.loop.step(pose, self.t_s, self.vehicle)
+        assert cmd is not None, "the lockstep harness never loses the link"
         armed = self.loop.mode not in (Mode.IDLE, Mode.LANDED)
         self.quad.set_command(cmd.thrust_norm, cmd.rates_frd_rad_s if armed else None)
         s = self.loop.status(self.t_s)

@@ -73,13 +73,6 @@ class Admittance:
         self._integrate(dt_s, self.accel_ned_m_s2 + change)
         return False
 
-    def limit_floor(self, floor_z_ned_m: float) -> None:
-        """Keep the reference above a floor (NED: z must not exceed it); it stops there softly."""
-        if self.position_ned_m[2] > floor_z_ned_m:
-            self.position_ned_m[2] = floor_z_ned_m
-            self.velocity_ned_m_s[2] = min(self.velocity_ned_m_s[2], 0.0)
-            self.accel_ned_m_s2[2] = min(self.accel_ned_m_s2[2], 0.0)
-
     def reference(self, yaw_rad: float) -> Reference:
         return Reference(self.position_ned_m.copy(), self.velocity_ned_m_s.copy(),
                          self.accel_ned_m_s2.copy(), yaw_rad, self.jerk_ned_m_s3)

@@ -1,8 +1,17 @@
 """The vehicle link over pymavlink (MAVLink 2), driven by asyncio.
 
 The socket is registered with the event loop (`add_reader`), so receiving never blocks the control
-tick. Only messages from the configured vehicle sysid/compid change the vehicle status; everything
-else is counted. Malformed datagrams come out of pymavlink as BAD_DATA and are counted and dropped.
+tick; at most MAX_DATAGRAMS_PER_WAKEUP datagrams are read per wake-up, so a flood cannot starve it.
+Only messages from the configured vehicle sysid/compid change the vehicle status; everything else is
+counted (`status.counters`, shown as "link" in the daemon's --json):
+  bad_data           datagrams with malformed bytes (bad CRC, cut short, garbage), dropped
+  unknown            frames of a message id the dialect does not know (never authenticated), dropped
+  foreign            valid frames from another sysid/compid, ignored
+  bad_signature, replayed, unsigned_rejected   with [link] signing_key_file: see link/signing.py
+  rejected_datagrams UDP datagrams of which nothing was accepted
+On UDP each datagram is parsed on its own (a frame never spans datagrams), so a truncated one cannot
+swallow the start of the next; replies go only to addresses the vehicle's accepted frames came from.
+`on_frame(bytes)`, if set, sees every frame sent and every frame accepted (the flight log's .tlog).
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from groundstation.config import Config  # noqa: E402
 from groundstation.link import px4  # noqa: E402
+from groundstation.link.signing import Signing, read_key  # noqa: E402
 from groundstation.types import Command, LandedState, Pose, VehicleStatus  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -25,6 +35,8 @@ mavlink = mavutil.mavlink
 IGNORE_ATTITUDE = 128  # SET_ATTITUDE_TARGET type_mask: rates and thrust only
 ACK_TIMEOUT_S = 0.5
 ACK_RETRIES = 3
+MAX_DATAGRAMS_PER_WAKEUP = 100
+SIGNING_LINK_ID = 0
 # ODOMETRY.pose_covariance is the upper triangle of a 6x6 matrix: these are its diagonal entries
 _POSE_COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
 
@@ -35,13 +47,19 @@ class MavlinkLink:
         self.url = url or cfg.link.url
         self.status = VehicleStatus(counters={
             "rx": 0, "bad_data": 0, "foreign": 0, "heartbeats": 0, "setpoints_sent": 0,
-            "rejected_setpoints": 0, "odometry_sent": 0, "acks": 0,
+            "rejected_setpoints": 0, "odometry_sent": 0, "acks": 0, "unknown": 0, "rejected_datagrams": 0,
         })
         self.on_message = None  # optional callback(msg) for observers (flight log, TUI)
+        self.on_frame = None  # optional callback(bytes): every frame sent or accepted (the .tlog)
+        key = read_key(cfg.link.signing_key_file) if cfg.link.signing_key_file else None
         self._conn = mavutil.mavlink_connection(
             self.url, source_system=cfg.link.gcs_sysid, source_component=cfg.link.gcs_compid,
             dialect="common", autoreconnect=True)
         self._conn.mav.robust_parsing = True
+        self._conn.mav.set_send_callback(self._on_sent)
+        # With a key nothing unsigned is accepted, not even HEARTBEAT: the vehicle signs its own, and an
+        # unsigned "disarmed" heartbeat would otherwise make us believe it landed.
+        self.signing = Signing(self._conn, key, self.status.counters, SIGNING_LINK_ID) if key else None
         self._target = (cfg.vehicle.sysid, cfg.vehicle.compid)
         self._boot_s = time.monotonic()
         self._acks: dict[int, asyncio.Future] = {}
@@ -63,8 +81,13 @@ class MavlinkLink:
         try:
             await asyncio.wait_for(self._heartbeat_seen.wait(), self.cfg.link.heartbeat_timeout_s)
         except asyncio.TimeoutError:
+            c = self.status.counters
+            hint = ""
+            if self.signing is not None and c["unsigned_rejected"] + c["bad_signature"] + c["replayed"]:
+                hint = (f" ({c['unsigned_rejected']} unsigned and {c['bad_signature'] + c['replayed']} wrongly "
+                        f"signed frames rejected: does the vehicle sign with the same key?)")
             raise TimeoutError(f"no heartbeat from vehicle sysid {self._target[0]} on {self.url} "
-                               f"within {self.cfg.link.heartbeat_timeout_s:.0f} s") from None
+                               f"within {self.cfg.link.heartbeat_timeout_s:.0f} s{hint}") from None
 
     def close(self) -> None:
         for task in self._tasks:
@@ -81,7 +104,44 @@ class MavlinkLink:
 
     # ---- receiving --------------------------------------------------------------------------
     def _on_readable(self) -> None:
-        while True:
+        if not isinstance(self._conn, mavutil.mavudp):  # a byte stream (serial, TCP): pymavlink frames it
+            self._read_stream()
+            return
+        for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
+            try:
+                data, addr = self._conn.port.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ECONNREFUSED on udpout while nobody listens
+                self.status.counters["bad_data"] += 1
+                return
+            self._on_datagram(data, addr)
+
+    def _on_datagram(self, data: bytes, addr) -> None:
+        counters, mav = self.status.counters, self._conn.mav
+        try:
+            msgs = mav.parse_buffer(data) or []
+            bad = False
+        except Exception:  # pymavlink raises on some garbage even when parsing robustly
+            msgs, bad = [], True
+        if mav.buf_len() > 0:  # an unfinished frame: garbage, since UDP never splits one
+            bad = True
+            mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
+        accepted = False
+        for msg in msgs:
+            verdict = self._handle(msg)
+            bad |= verdict is None
+            accepted |= verdict is True
+        if bad:
+            counters["bad_data"] += 1
+        if not accepted:
+            counters["rejected_datagrams"] += 1
+        elif self._conn.udp_server and addr not in self._conn.clients:
+            self._conn.clients.add(addr)  # where our own frames go (pymavlink adds any sender)
+            self._conn.clients_last_alive[addr] = time.time()
+
+    def _read_stream(self) -> None:
+        for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
                 msg = self._conn.recv_msg()
             except (OSError, ValueError, IndexError):  # pymavlink raises these on some garbage
@@ -89,18 +149,26 @@ class MavlinkLink:
                 return
             if msg is None:
                 return
-            self._handle(msg)
+            if self._handle(msg) is None:
+                self.status.counters["bad_data"] += 1
 
-    def _handle(self, msg) -> None:
+    def _handle(self, msg) -> bool | None:
+        """True: accepted from the vehicle; False: ignored (counted); None: malformed (caller counts)."""
         kind = msg.get_type()
         counters = self.status.counters
         if kind == "BAD_DATA":
-            counters["bad_data"] += 1
-            return
+            # a signature rejection is counted by Signing, the rest as bad_data by the caller
+            return False if getattr(msg, "reason", "") == "Invalid signature" else None
+        if isinstance(msg, mavlink.MAVLink_unknown):  # unknown ids bypass CRC and signature checks
+            counters["unknown"] += 1
+            return False
         counters["rx"] += 1
+        if self.on_frame is not None:
+            self.on_frame(bytes(msg.get_msgbuf()))
         if (msg.get_srcSystem(), msg.get_srcComponent()) != self._target:
             counters["foreign"] += 1
-            return
+            return False
+        self._conn.post_message(msg)  # pymavlink's sequence-loss count
         self.status.last_rx_t_s = time.monotonic()
         if self.on_message is not None:
             self.on_message(msg)
@@ -120,6 +188,11 @@ class MavlinkLink:
             fut = self._params.get(msg.param_id)
             if fut is not None and not fut.done():
                 fut.set_result(float(msg.param_value))
+        return True
+
+    def _on_sent(self, msg) -> None:
+        if self.on_frame is not None:
+            self.on_frame(bytes(msg.get_msgbuf()))
 
     def _on_heartbeat(self, msg) -> None:
         st = self.status

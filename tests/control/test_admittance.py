@@ -54,11 +54,3 @@ def test_brake_is_continuous_and_stops():
     np.testing.assert_array_equal(adm.velocity_ned_m_s, 0.0)
 
 
-def test_floor_is_a_soft_stop():
-    adm = Admittance(CFG)
-    adm.reset(np.array([0.0, 0.0, -0.5]))
-    for _ in range(300):
-        adm.admit(0.01, np.array([0.0, 0.0, 2.0]), HOLD)  # pushed down, NED +z
-        adm.limit_floor(-0.3)
-        assert adm.position_ned_m[2] <= -0.3 + 1e-12
-    assert adm.velocity_ned_m_s[2] <= 0.0 or adm.position_ned_m[2] < -0.3

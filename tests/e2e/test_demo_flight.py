@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from conftest import REPO, free_udp_port
+from procs import REPO, free_udp_port
 
 
 def test_demo_push_over_udp_between_processes(tmp_path):

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from conftest import read_truth, wait_status
+from procs import read_truth, wait_status
 from groundstation import config
 from groundstation.link import px4
 from groundstation.link.mavlink import MavlinkLink

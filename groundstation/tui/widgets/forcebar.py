@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from rich.text import Text
 
-from groundstation.tui.widgets.base import ABOVE, BELOW, DIM, THRESHOLD, FrameWidget
+from groundstation.tui.widgets.base import ABOVE, BELOW, DIM, THRESHOLD, FrameWidget, Runs
 
 EIGHTHS = " ▏▎▍▌▋▊▉█"
 TROUGH = "#262626"
@@ -26,16 +26,16 @@ def bar(value: float, full: float, width: int, colour: str, mark: float | None =
     frac = 0.0 if full <= 0 else max(0.0, value / full)
     eighths = min(int(round(frac * width * 8)), width * 8)
     mark_at = None if mark is None or full <= 0 else min(int(mark / full * width), width - 1)
-    out = Text(no_wrap=True)
+    out = Runs()
     for i in range(width):
         filled = min(max(eighths - 8 * i, 0), 8)
         if mark_at == i:
-            out.append("┃", style=f"bold {THRESHOLD} on {colour if filled >= 4 else TROUGH}")
+            out.add("┃", f"bold {THRESHOLD} on {colour if filled >= 4 else TROUGH}")
         elif i == width - 1 and frac > 1.0:
-            out.append("▶", style=f"bold {colour} on {TROUGH}")
+            out.add("▶", f"bold {colour} on {TROUGH}")
         else:
-            out.append(EIGHTHS[filled], style=f"{colour} on {TROUGH}")
-    return out
+            out.add(EIGHTHS[filled], f"{colour} on {TROUGH}")
+    return out.done()
 
 
 class ForceBar(FrameWidget):
@@ -43,7 +43,7 @@ class ForceBar(FrameWidget):
     ForceBar { height: 2; padding: 0 1; }
     """
 
-    def render(self) -> Text:
+    def draw(self) -> Text:
         f = self.frame
         width = max(self.size.width - 2, 20)
         over = f.f_hat_norm > f.threshold

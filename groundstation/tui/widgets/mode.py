@@ -21,9 +21,9 @@ class ModeBanner(FrameWidget):
 
     def set_prompt(self, prompt: str | None) -> None:
         self.prompt = prompt
-        self.refresh()
+        self.invalidate()
 
-    def render(self) -> Text:
+    def draw(self) -> Text:
         f = self.frame
         width = max(self.size.width, 1)
         if not f.connected and f.mode == "idle":

@@ -16,7 +16,7 @@ class ParamsPanel(FrameWidget):
     ParamsPanel { height: 2; padding: 0 1; }
     """
 
-    def render(self) -> Text:
+    def draw(self) -> Text:
         f = self.frame
         t = Text(no_wrap=True, overflow="crop")
         for name, v, unit in (("M", f.mass, "kg"), ("D", f.damping, "N·s/m"), ("K", f.stiffness, "N/m")):
@@ -55,7 +55,7 @@ class ParamEditor(Vertical):
 
     def compose(self) -> ComposeResult:
         yield Input(id="edit-input", placeholder="M=… D=… K=… threshold=… dwell=…")
-        yield Static(self.HINT, id="edit-msg")
+        yield Static(Text(self.HINT), id="edit-msg")
 
     def open(self, text: str) -> None:
         self.add_class("open")
@@ -75,7 +75,7 @@ class ParamEditor(Vertical):
 
     def message(self, text: str, error: bool = False) -> None:
         msg = self.query_one("#edit-msg", Static)
-        msg.update(text or self.HINT)
+        msg.update(Text(text or self.HINT))  # literal: a ConfigError names "[section] key"
         msg.set_class(error, "error")
 
     def on_input_submitted(self, event: Input.Submitted) -> None:

@@ -2,15 +2,18 @@
 
 Each character cell holds a 2×4 braille dot matrix, so an 80-column, 7-row plot has 148×28 dots.
 The threshold is a dotted line, interaction intervals are shaded (cell background), the newest
-sample is at the right edge. Drawing is pure (`draw`), so it is deterministic for a given history.
+sample is at the right edge. Drawing is pure (`draw_plot`), so it is deterministic for a given history.
 """
 
 from __future__ import annotations
 
+import numpy as np
 from rich.text import Text
 
-from groundstation.tui.frame import History, Sample
-from groundstation.tui.widgets.base import AXIS_COLOURS, DIM, INTERACTION_SHADE, NORM_COLOUR, THRESHOLD, FrameWidget
+from groundstation.tui.frame import Sample
+from groundstation.tui.frame import History
+from groundstation.tui.widgets.base import (AXIS_COLOURS, DIM, INTERACTION_SHADE, NORM_COLOUR, THRESHOLD,
+                                            FrameWidget, Runs)
 from groundstation.tui.widgets.forcebar import nice_above
 
 BRAILLE = 0x2800
@@ -20,6 +23,7 @@ GUTTER = 6  # y-axis labels
 LAYERS = ("threshold", "z", "y", "x", "norm")
 LAYER_COLOURS = {"threshold": THRESHOLD, "x": AXIS_COLOURS[0], "y": AXIS_COLOURS[1], "z": AXIS_COLOURS[2],
                  "norm": NORM_COLOUR}
+JOIN_PX = 4  # samples closer than this (dots) are joined by a line
 
 
 def y_range(samples: list[Sample], threshold: float) -> float:
@@ -27,76 +31,93 @@ def y_range(samples: list[Sample], threshold: float) -> float:
     return nice_above(max(peak * 1.05, 1.5 * threshold, 0.5))
 
 
-def draw(samples: list[Sample], now: float, span_s: float, threshold: float, cols: int, rows: int) -> Text:
+def _image(x: np.ndarray, y: np.ndarray, join: np.ndarray, pw: int, ph: int) -> np.ndarray:
+    """A (ph, pw) dot image: each sample a vertical run at its column from the previous sample's y
+    (when joined) to its own, so a trace is connected without gaps."""
+    y0 = np.where(join, np.roll(y, 1), y)
+    lo, hi = np.minimum(y0, y), np.maximum(y0, y)
+    keep = (x >= 0) & (x < pw)
+    x, lo, hi = x[keep], np.clip(lo[keep], 0, ph - 1), np.clip(hi[keep], 0, ph - 1)
+    acc = np.zeros((ph + 1, pw), np.int32)
+    np.add.at(acc, (lo, x), 1)
+    np.add.at(acc, (hi + 1, x), -1)
+    return np.cumsum(acc, axis=0)[:ph] > 0
+
+
+_WEIGHTS = np.array([[DOT[c][r] for c in range(2)] for r in range(4)])  # (4 rows, 2 columns)
+
+
+def _braille_bits(img: np.ndarray, rows: int, cw: int) -> np.ndarray:
+    """(rows, cw) braille bit masks of a (4·rows, 2·cw) dot image."""
+    return (img.reshape(rows, 4, cw, 2) * _WEIGHTS[None, :, None, :]).sum(axis=(1, 3))
+
+
+def draw_plot(samples: list[Sample], now: float, span_s: float, threshold: float, cols: int, rows: int) -> Text:
     """The plot as `rows` lines of `cols` cells (gutter included)."""
     cols, rows = max(cols, GUTTER + 4), max(rows, 2)
-    pw, ph = 2 * (cols - GUTTER), 4 * rows
-    ymax = y_range(samples, threshold)
+    cw = cols - GUTTER
+    pw, ph = 2 * cw, 4 * rows
     t0 = now - span_s
-    bits = {name: [[0] * (cols - GUTTER) for _ in range(rows)] for name in LAYERS}
-    shade = [False] * (cols - GUTTER)
-
-    def px(t: float) -> int:
-        return int(round((t - t0) / span_s * (pw - 1)))
-
-    def py(v: float) -> int:
-        return int(round((ymax - v) / (2 * ymax) * (ph - 1)))
-
-    def dot(layer: str, x: int, y: int) -> None:
-        if 0 <= x < pw and 0 <= y < ph:
-            bits[layer][y // 4][x // 2] |= DOT[x % 2][y % 4]
-
-    def line(layer: str, x0: int, y0: int, x1: int, y1: int) -> None:
-        steps = max(abs(x1 - x0), abs(y1 - y0), 1)
-        for i in range(steps + 1):
-            dot(layer, x0 + round((x1 - x0) * i / steps), y0 + round((y1 - y0) * i / steps))
-
-    yt = py(threshold)
-    for x in range(0, pw, 3):
-        dot("threshold", x, yt)
     visible = [s for s in samples if t0 - 0.5 <= s.t <= now + 1e-9]
-    for a, b in zip(visible, visible[1:] + visible[-1:]):  # shade from each interacting sample to the next
-        if a.interacting:
-            for c in range(max(px(a.t), 0) // 2, min(px(b.t), pw - 1) // 2 + 1):
-                shade[c] = True
-    prev: dict[str, tuple[int, int]] = {}
-    for s in visible:
-        x = px(s.t)
-        for name, v in (("x", s.f[0]), ("y", s.f[1]), ("z", s.f[2]), ("norm", s.norm)):
-            y = py(max(-ymax, min(ymax, v)))
-            if name in prev and x - prev[name][0] <= 4:  # join samples closer than 2 cells
-                line(name, *prev[name], x, y)
-            else:
-                dot(name, x, y)
-            prev[name] = (x, y)
+    ymax = y_range(visible, threshold)
+    xscale, yscale = (pw - 1) / span_s, (ph - 1) / (2 * ymax)
+
+    def py(v):
+        return np.rint((ymax - np.clip(v, -ymax, ymax)) * yscale).astype(int)
+
+    yt = int(py(np.array(threshold)))
+    layers: dict[str, np.ndarray] = {}
+    img = np.zeros((ph, pw), bool)
+    img[yt, ::3] = True
+    layers["threshold"] = img
+    shade = np.zeros(cw, bool)
+    if visible:
+        data = np.array([(s.t, s.f[0], s.f[1], s.f[2], s.norm, s.interacting) for s in visible], float)
+        x = np.rint((data[:, 0] - t0) * xscale).astype(int)
+        join = np.r_[False, np.diff(x) <= JOIN_PX]
+        for name, col in (("x", 1), ("y", 2), ("z", 3), ("norm", 4)):
+            layers[name] = _image(x, py(data[:, col]), join, pw, ph)
+        inter = data[:, 5] > 0
+        x_next = np.r_[x[1:], x[-1:]]
+        for xa, xb in zip(x[inter], x_next[inter]):  # shade from each interacting sample to the next
+            shade[max(xa, 0) // 2: min(xb, pw - 1) // 2 + 1] = True
+    bits = {name: _braille_bits(img, rows, cw) for name, img in layers.items()}
+    mask = np.zeros((rows, cw), int)
+    colour_index = np.full((rows, cw), -1)
+    for i, name in enumerate(LAYERS):
+        if name in bits:
+            b = bits[name]
+            mask |= b
+            colour_index[b > 0] = i
+    colours = [LAYER_COLOURS[name] for name in LAYERS]
 
     labels = {0: f"{ymax:+.1f}", rows // 2: "0", rows - 1: f"{-ymax:+.1f}"}
     trow = yt // 4
+    thr_label = f"{threshold:.2f}"
     if trow not in labels and 0 <= trow < rows:
-        labels[trow] = f"{threshold:.2f}"
-    out = Text(no_wrap=True, overflow="crop")
+        labels[trow] = thr_label
+    out = Runs()
+    shade_l = shade.tolist()
     for r in range(rows):
         label = labels.get(r, "")
-        out.append(f"{label:>{GUTTER - 1}}" + ("┤" if label else "│"),
-                   style=THRESHOLD if r == trow and label == f"{threshold:.2f}" else DIM)
-        for c in range(cols - GUTTER):
-            mask, colour = 0, DIM
-            for name in LAYERS:
-                b = bits[name][r][c]
-                if b:
-                    mask |= b
-                    colour = LAYER_COLOURS[name]
-            bg = f" on {INTERACTION_SHADE}" if shade[c] else ""
-            ch = chr(BRAILLE + mask) if mask else " "
-            out.append(ch, style=f"{colour}{bg}")
+        out.add(f"{label:>{GUTTER - 1}}" + ("┤" if label else "│"),
+                THRESHOLD if r == trow and label == thr_label else DIM)
+        m_row, c_row = mask[r].tolist(), colour_index[r].tolist()
+        for c in range(cw):
+            m = m_row[c]
+            if m:
+                colour = colours[c_row[c]]
+                out.add(chr(BRAILLE + m), f"{colour} on {INTERACTION_SHADE}" if shade_l[c] else colour)
+            else:
+                out.add(" ", f"on {INTERACTION_SHADE}" if shade_l[c] else "")
         if r < rows - 1:
-            out.append("\n")
-    return out
+            out.add("\n", "")
+    return out.done()
 
 
 def legend(span_s: float) -> str:
     x, y, z = AXIS_COLOURS
-    return (f"f̂ [N], last {span_s:g} s  [{NORM_COLOUR}]━ |f̂|[/] [{x}]━ x[/] [{y}]━ y[/] [{z}]━ z[/] "
+    return (f"f̂ (N), last {span_s:g} s  [{NORM_COLOUR}]━ |f̂|[/] [{x}]━ x[/] [{y}]━ y[/] [{z}]━ z[/] "
             f"[{THRESHOLD}]┄ threshold[/] [on {INTERACTION_SHADE}] interaction [/]")
 
 
@@ -110,6 +131,6 @@ class ForcePlot(FrameWidget):
         self.history = history or History()
         self.border_title = legend(self.history.span_s)
 
-    def render(self) -> Text:
-        return draw(list(self.history.samples), self.frame.t, self.history.span_s, self.frame.threshold,
+    def draw(self) -> Text:
+        return draw_plot(list(self.history.samples), self.frame.t, self.history.span_s, self.frame.threshold,
                     self.size.width, self.size.height)

@@ -14,23 +14,21 @@ class StatePanel(FrameWidget):
     StatePanel { height: 4; padding: 0 1; }
     """
 
-    def render(self) -> Text:
+    def draw(self) -> Text:
         f = self.frame
         t = Text(no_wrap=True, overflow="crop")
-        t.append("NED         x       y       z       ", style=DIM)
+        t.append("NED " + " ".join(f"{c:>7}" for c in "xyz") + "     ", style=DIM)
         t.append("│ estimator ", style=DIM)
         healthy = f.estimator_healthy and f.nis < NIS_HIGH
         t.append("ok" if healthy else "UNHEALTHY", style="bold #3fbf5f" if healthy else f"bold {WARN}")
         t.append(f"  NIS {f.nis:5.2f}", style="" if f.nis < NIS_HIGH else WARN)
-        rows = (("pos", f.position, "m  ", "σf̂ ", f.f_sigma, "N"),
-                ("ref", f.reference, "m  ", "", None, ""),
-                ("vel", f.velocity, "m/s", "", None, ""))
-        for name, v, unit, label, extra, eunit in rows:
+        rows = (("pos", f.position, "m"), ("ref", f.reference, "m"), ("vel", f.velocity, "m/s"))
+        for name, v, unit in rows:
             t.append(f"\n{name:<4}", style="bold")
-            t.append(" ".join(f"{x:+7.3f}" for x in v) + f" {unit} ")
+            t.append(" ".join(f"{x:+7.3f}" for x in v) + f" {unit:<3} ")
             t.append("│ ", style=DIM)
             if name == "pos":
-                t.append(f"σf̂ {extra[0]:.3f} {extra[1]:.3f} {extra[2]:.3f} N")
+                t.append("σf̂ " + " ".join(f"{x:.3f}" for x in f.f_sigma) + " N")
             elif name == "ref":
                 t.append(f"hover {f.hover_thrust:.3f}  thrust {f.thrust:.3f}")
             elif f.hand is not None:

@@ -15,7 +15,7 @@ class VehiclePanel(FrameWidget):
     VehiclePanel { height: 3; width: 1fr; padding: 0 1; }
     """
 
-    def render(self) -> Text:
+    def draw(self) -> Text:
         f = self.frame
         t = Text(no_wrap=True, overflow="ellipsis")
         t.append("PX4 ", style=DIM)

@@ -1,0 +1,105 @@
+"""Recorded screens: a frame, the plot's history and the log lines, as JSON, and a tool that records
+them (and the docs' screenshot) from a real flight of the simulated vehicle.
+
+    python -m groundstation.tui.record OUT_DIR [--size 100x30]
+
+flies `sim-vehicle` from the TUI (take-off by key, two hand pushes), and writes position.json and
+interaction.json (what the snapshot tests render) and tui.svg / tui.png (the interaction screen).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from groundstation.tui.backend import Event
+from groundstation.tui.frame import Frame, Sample
+
+
+def dump(app) -> dict:
+    return {
+        "t0": app.t0,
+        "size": list(app.size),
+        "frame": app.latest.as_dict(),
+        "samples": [[s.t, *s.f, s.norm, s.interacting] for s in app.history.samples],
+        "events": [[e.t, e.text, e.kind] for e in app.recent_events],
+    }
+
+
+def load(data: dict) -> tuple[float, Frame, list[Sample], list[Event]]:
+    samples = [Sample(t, (fx, fy, fz), n, bool(i)) for t, fx, fy, fz, n, i in data["samples"]]
+    events = [Event(t, text, kind) for t, text, kind in data["events"]]
+    return data["t0"], Frame.from_dict(data["frame"]), samples, events
+
+
+async def _fly(out: Path, size: tuple[int, int]) -> None:
+    from textual import events as tevents
+
+    from groundstation import config
+    from groundstation.tui import simproc
+    from groundstation.tui.app import TuiOptions, make_app
+    from groundstation.tui.screenshot import save_png
+
+    work = Path(tempfile.mkdtemp(prefix="tui-record-"))
+    cfg = config.load().replace("log", dir=str(work))
+    sim = simproc.start(work)
+    opts = TuiOptions(vehicle_url=sim.vehicle_url, mocap=sim.mocap, hand_address=sim.hand, log_stem="flight")
+    app = make_app(cfg, opts)
+    sys.setswitchinterval(0.0005)
+    app.backend.start()
+
+    async def until(pred, timeout_s: float) -> None:
+        t0 = time.monotonic()
+        while not pred():
+            if time.monotonic() - t0 > timeout_s:
+                raise TimeoutError("the flight did not get there")
+            await asyncio.sleep(0.05)
+
+    async def push(key: str, seconds: float) -> None:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            app.hand.press(key)  # the terminal's auto-repeat
+            await asyncio.sleep(0.05)
+
+    try:
+        async with app.run_test(size=size) as pilot:
+            await until(lambda: app.latest.connected, 10)
+            app.post_message(tevents.Key("t", "t"))
+            await until(lambda: app.latest.mode == "position", 30)
+            await pilot.pause(3.0)
+            (out / "position.json").write_text(json.dumps(dump(app)) + "\n")
+            await push("up", 1.2)
+            await pilot.pause(2.5)
+            await push("right", 0.8)
+            await until(lambda: app.latest.mode == "interaction", 3)
+            await push("right", 0.4)
+            (out / "interaction.json").write_text(json.dumps(dump(app)) + "\n")
+            app.save_screenshot("tui.svg", str(out))
+            save_png(app, out / "tui.png")
+            app.post_message(tevents.Key("q", "q"))
+            await until(lambda: not app.is_running, 40)
+    finally:
+        app.hand.close()
+        app.backend.stop()
+        sim.stop()
+    print(f"recorded into {out} (flight logs in {work})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m groundstation.tui.record", description=__doc__.split("\n\n")[0])
+    p.add_argument("out", type=Path)
+    p.add_argument("--size", default="100x30", help="terminal size WxH (default 100x30)")
+    args = p.parse_args(argv)
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    args.out.mkdir(parents=True, exist_ok=True)
+    asyncio.run(_fly(args.out, (w, h)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""Real processes for end-to-end tests: the simulated vehicle and the daemon on free loopback UDP
+ports, plus helpers to read the daemon's --json status and the simulator's truth log."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Procs:
+    def __init__(self, tmp: Path):
+        self.tmp = tmp
+        self.mav_port = free_udp_port()
+        self.mocap_port = free_udp_port()
+        self.truth = tmp / "truth.csv"
+        self.children: list[subprocess.Popen] = []
+        self.mav_relay: UdpRelay | None = None
+        self.mocap_relay: UdpRelay | None = None
+
+    def relays(self) -> tuple["UdpRelay", "UdpRelay"]:
+        """Put a cuttable relay in the MAVLink and the mocap path; call before sim()."""
+        self.mav_relay, self.mocap_relay = UdpRelay(self.mav_port), UdpRelay(self.mocap_port)
+        return self.mav_relay, self.mocap_relay
+
+    def sim(self, *extra: str) -> subprocess.Popen:
+        relay = self.mav_relay
+        mav = relay.listen_port if relay else self.mav_port
+        mocap = self.mocap_relay.listen_port if relay else self.mocap_port
+        cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{mav}",
+               "--mocap", f"127.0.0.1:{mocap}", "--truth-log", str(self.truth), *extra]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=REPO)
+        self.children.append(proc)
+        line = proc.stdout.readline()
+        assert line.startswith("sim-vehicle ready"), line
+        return proc
+
+    def daemon(self, *extra: str) -> subprocess.Popen:
+        cmd = [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicle", f"udpin:127.0.0.1:{self.mav_port}",
+               "--mocap", f"sim:127.0.0.1:{self.mocap_port}", "--json", "--set", f"log.dir='{self.tmp}'", *extra]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+        self.children.append(proc)
+        return proc
+
+    def close(self) -> None:
+        for p in self.children:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in self.children:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        for r in (self.mav_relay, self.mocap_relay):
+            if r is not None:
+                r.close()
+
+    def scenario(self, *pushes: tuple[float, float, tuple[float, float, float]], ramp_s: float = 0.2) -> Path:
+        """A scenario file of (start_s after take-off, duration_s, force_ned_n) pushes."""
+        lines = ['name = "test"', 'time_reference = "takeoff"']
+        for start, duration, force in pushes:
+            lines += ["[[push]]", f"start_s = {start}", f"duration_s = {duration}",
+                      f"force_n = [{force[0]}, {force[1]}, {force[2]}]", f"ramp_s = {ramp_s}"]
+        path = self.tmp / "scenario.toml"
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+    def events(self) -> str:
+        return "".join(p.read_text() for p in self.tmp.glob("*.events.txt"))
+
+
+def wait_status(proc: subprocess.Popen, predicate, timeout_s: float) -> dict:
+    """Read the daemon's --json status lines until one satisfies predicate."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise AssertionError(f"daemon exited ({proc.poll()}): {proc.stderr.read()}")
+        status = json.loads(line)
+        if predicate(status):
+            return status
+    raise AssertionError("timed out waiting for the daemon status")
+
+
+def read_truth(path: Path) -> dict:
+    from groundstation.report import read_truth as read
+
+    return read(path)
+
+
+
+class UdpRelay:
+    """A loopback UDP relay between the simulated vehicle and the ground station that a test can
+    cut (a lost link / lost mocap) or use to alter what passes (faults injected by the test).
+
+    The vehicle side sends to `listen_port`; datagrams go on to `target_port`, and replies coming
+    back on that socket return to whoever sent last on the vehicle side."""
+
+    def __init__(self, target_port: int):
+        import threading
+
+        self.listen_port = free_udp_port()
+        self.target = ("127.0.0.1", target_port)
+        self.passing = True
+        self.alter = None  # callable(bytes) -> bytes | None, applied to vehicle-side datagrams
+        self.forwarded = 0
+        self._a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._a.bind(("127.0.0.1", self.listen_port))
+        self._b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._b.bind(("127.0.0.1", 0))
+        for s in (self._a, self._b):
+            s.settimeout(0.2)
+        self._peer = None
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._run, args=(self._a, True), daemon=True),
+                         threading.Thread(target=self._run, args=(self._b, False), daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _run(self, sock: socket.socket, from_vehicle: bool) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (TimeoutError, OSError):
+                continue
+            if not self.passing:
+                continue
+            if from_vehicle:
+                self._peer = addr
+                if self.alter is not None:
+                    data = self.alter(data)
+                    if data is None:
+                        continue
+                self._b.sendto(data, self.target)
+                self.forwarded += 1
+            elif self._peer is not None:
+                self._a.sendto(data, self._peer)
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(1)
+        self._a.close()
+        self._b.close()

@@ -1,0 +1,56 @@
+"""Helpers of the TUI tests (imported by conftest.py and the test modules)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from groundstation import config
+from groundstation.config import ConfigError
+from groundstation.tui.app import GroundStationApp
+
+# Shorter flights than the defaults (the tests are about the screen and the keys, not the mission),
+# and a mocap watchdog that tolerates a shared, busy 2-core test machine.
+TEST_CONFIG = {
+    "mission": {"takeoff_height_m": 0.6, "takeoff_speed_m_s": 0.6, "calibration_s": 1.0},
+    "safety": {"mocap_coast_s": 0.5, "max_pose_age_s": 0.5},
+}
+
+
+def flight_config(log_dir: Path) -> config.Config:
+    cfg = config.load().replace("log", dir=str(log_dir))
+    for section, values in TEST_CONFIG.items():
+        for key, value in values.items():
+            try:
+                cfg = cfg.replace(section, **{key: value})
+            except ConfigError:
+                pass  # a key this version of the config does not have
+    return cfg
+
+
+async def wait_until(pilot, predicate, timeout_s: float, what: str) -> float:
+    """Let the app run until predicate() holds; the seconds it took (AssertionError after timeout_s)."""
+    t0 = time.monotonic()
+    while not predicate():
+        if time.monotonic() - t0 > timeout_s:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        await pilot.pause(0.05)
+    return time.monotonic() - t0
+
+
+async def key(pilot, *keys: str) -> None:
+    """Press keys as the terminal driver delivers them (a Key event to the app), then let it run briefly.
+
+    `Pilot.press` waits for the process to go idle (`textual._wait.wait_for_idle` compares process
+    CPU time with wall time), which never happens while the control loop runs on its thread in the
+    same process, so every press would take its 1 s timeout twice."""
+    from textual import events
+
+    for k in keys:
+        char = k if len(k) == 1 else None
+        pilot.app.post_message(events.Key(k, char))
+        await pilot.pause(0.05)
+
+
+def static_app(**kw) -> GroundStationApp:
+    return GroundStationApp(t0=0.0, **kw)
