@@ -29,7 +29,7 @@ SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
 LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
 HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
-FAILSAFE_THRUST_OF_HOVER = 0.9  # sinks at roughly 1 m/s² below hover: a slow, level descent
+FAILSAFE_THRUST_OF_HOVER = 0.95  # sinks at about 0.5 m/s²: from 1 m it touches down at ~1 m/s
 
 
 @dataclass(frozen=True)
@@ -129,6 +129,7 @@ class ControlLoop:
         self._at_wall = False
         self._gap_ticks = 0
         self.failsafe_reason = ""
+        self.failsafe_action = ""
 
     # ---- operator / runtime requests -------------------------------------------------------
     def takeoff(self, now_s: float) -> bool:
@@ -179,13 +180,16 @@ class ControlLoop:
         self.hover_thrust = hover_thrust
         self.events.append((now_s, f"hover thrust {hover_thrust:.3f} ({source})"))
 
-    def enter_failsafe(self, now_s: float, reason: str) -> None:
-        """Give the vehicle to its autopilot's own landing (the runtime asks PX4 for AUTO.LAND);
-        meanwhile keep it level and sinking slowly in case the autopilot stays in OFFBOARD."""
+    def enter_failsafe(self, now_s: float, reason: str, action: str = "px4_land") -> None:
+        """Land without trusting the pose: keep the vehicle level on the dead-reckoned attitude and
+        sink slowly; with action "px4_land" the runtime also hands it to PX4's own AUTO.LAND,
+        which overrides this as soon as it is accepted."""
         if self.mode not in (Mode.FAILSAFE, Mode.LANDED, Mode.IDLE):
             self.switching.reset()
             self.failsafe_reason = reason
-            self._set_mode(now_s, Mode.FAILSAFE, f"failsafe: {reason}")
+            self.failsafe_action = action
+            how = "PX4 AUTO.LAND" if action == "px4_land" else "descending in OFFBOARD on dead reckoning"
+            self._set_mode(now_s, Mode.FAILSAFE, f"failsafe: {reason}; {how}")
 
     def link_lost(self, now_s: float, reason: str) -> None:
         """Stop commanding: nothing is sent until the operator resumes (the vehicle's own offboard
@@ -219,6 +223,8 @@ class ControlLoop:
         """One tick; the command to send, or None while the link is lost (send nothing)."""
         if pose is not None:
             self._fuse(pose)
+        elif self._est_t_s is not None and now_s - self._est_t_s > self.cfg.safety.mocap_coast_s:
+            self._dead_reckon(now_s)
         dt = 0.0 if self._last_step_s is None else min(max(now_s - self._last_step_s, 0.0), 0.1)
         self._last_step_s = now_s
         if self._est_t_s is None:
@@ -237,6 +243,9 @@ class ControlLoop:
         self._check_mocap(now_s)
         if self.mode == Mode.FAILSAFE:
             self._est = self.estimator.state()
+            if vehicle.landed_state == LandedState.ON_GROUND and now_s - self._phase_t0 > 1.0:
+                self._set_mode(now_s, Mode.LANDED, "touchdown (vehicle's land detector)")
+                return self._send(Command.idle(now_s))
             return self._send(self._blind_descent(now_s, st.q_frd_to_ned))
 
         height = self._ground_z - float(st.position_ned_m[2])
@@ -330,15 +339,9 @@ class ControlLoop:
         ticks in a row, so one late tick after an event-loop stall is not a lost mocap."""
         gap = now_s - self._last_pose_t_s
         self._gap_ticks = self._gap_ticks + 1 if gap > self.cfg.safety.mocap_coast_s else 0
-        if self._gap_ticks < 2 or self.mode in (Mode.FAILSAFE, Mode.LANDING):
+        if self._gap_ticks < 2 or self.mode == Mode.FAILSAFE:
             return
-        reason = f"no mocap pose for {gap:.2f} s"
-        if self.cfg.safety.mocap_loss_action == "offboard_land":
-            self.failsafe_reason = reason
-            self.events.append((now_s, f"{reason}: landing on dead reckoning"))
-            self.land(now_s)
-        else:
-            self.enter_failsafe(now_s, reason)
+        self.enter_failsafe(now_s, f"no mocap pose for {gap:.2f} s", self.cfg.safety.mocap_loss_action)
 
     def _check_estimator(self, now_s: float, est) -> None:
         """Distrusted estimator: hold (no admittance); still bad after estimator_hold_s: land."""
@@ -390,7 +393,17 @@ class ControlLoop:
         self.events.append((now_s, f"calibrated: hover thrust {old:.3f} -> {self.hover_thrust:.3f}, "
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))
 
+    def _dead_reckon(self, now_s: float) -> None:
+        """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),
+        so the controller flies on a prediction that is integrated finely rather than extrapolated."""
+        u, w = self._history.mean(self._est_t_s, now_s)
+        self.estimator.predict(now_s, u * frames.GRAVITY_M_S2 / self.hover_thrust, w)
+        self._est_t_s = now_s
+
     def _fuse(self, pose: Pose) -> None:
+        if self._est_t_s is not None and pose.t_s <= self._est_t_s:
+            self.gate.rejected["late"] += 1  # the filter has already moved past its capture time
+            return
         if self.gate.check(pose) is not None:
             return
         if self._est_t_s is None:

@@ -172,7 +172,7 @@ class Runtime:
         silence = now - vehicle.last_rx_t_s
         if flying and vehicle.connected and silence > self.cfg.safety.link_lost_s:
             loop.link_lost(now, f"nothing heard from the vehicle for {silence:.1f} s")
-        if loop.mode == Mode.FAILSAFE and not self._asked_px4_land:
+        if loop.mode == Mode.FAILSAFE and loop.failsafe_action == "px4_land" and not self._asked_px4_land:
             self._asked_px4_land = True
             self._spawn(self._ask_px4_land())
         if flying and self._was_flying and vehicle.connected and not vehicle.armed \

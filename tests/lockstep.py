@@ -55,6 +55,9 @@ class Trace:
         return log, truth
 
 
+WATCHDOG_S = 0.015
+
+
 class Lockstep:
     def __init__(self, cfg: Config, sim: SimConfig, scenario: Scenario | None = None):
         self.cfg = cfg
@@ -71,6 +74,8 @@ class Lockstep:
         self._pending: list[tuple[float, Pose]] = []
         self.trace = Trace()
         self.manual_force_ned_n = np.zeros(3)
+        self.mocap_on = True  # a test switches the mocap off to fly a mocap loss
+        self._last_tick_s = 0.0
 
     def run_until(self, t_end_s: float, stop=None) -> None:
         """Advance to t_end (or until stop(self) is true), ticking the loop on every mocap frame."""
@@ -86,11 +91,15 @@ class Lockstep:
                 self._pending.append((frame.send_t_s, pose))
             while self._pending and self._pending[0][0] <= self.t_s + 1e-9:
                 _, pose = self._pending.pop(0)
-                self._tick(pose, force + self.manual_force_ned_n)
+                if self.mocap_on:
+                    self._tick(pose, force + self.manual_force_ned_n)
+            if self.t_s - self._last_tick_s >= WATCHDOG_S:  # as the runtime's watchdog does
+                self._tick(None, force + self.manual_force_ned_n)
             if stop is not None and stop(self):
                 return
 
-    def _tick(self, pose: Pose, force_true: np.ndarray) -> None:
+    def _tick(self, pose: Pose | None, force_true: np.ndarray) -> None:
+        self._last_tick_s = self.t_s
         self.vehicle.landed_state = LandedState.ON_GROUND if self.quad.on_ground else LandedState.IN_AIR
         cmd = self.loop.step(pose, self.t_s, self.vehicle)
         assert cmd is not None, "the lockstep harness never loses the link"

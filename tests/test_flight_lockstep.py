@@ -92,3 +92,19 @@ def test_feedforward_and_compensation_make_the_felt_dynamics_closer():
     _, r_full = fly("push_x")
     err = lambda r: abs(r["apparent_mass_kg"] - 0.5) + abs(r["apparent_damping_ns_per_m"] - 0.5)  # noqa: E731
     assert err(r_full) < err(r_plain)
+
+
+def test_mocap_loss_lands_on_dead_reckoning_when_configured():
+    cfg = CFG.replace("safety", mocap_loss_action="offboard_land")
+    ls = Lockstep(cfg, load_config(), None)
+    ls.take_off_and_settle()
+    ls.run_until(ls.t_s + 2.0)
+    ls.mocap_on = False
+    ls.run_until(ls.t_s + 15.0, stop=lambda s: s.loop.mode.value == "landed")
+    assert ls.loop.mode.value == "landed"
+    assert "no mocap pose" in ls.loop.failsafe_reason
+    a = ls.trace.arrays()
+    assert -a["p_true"][-1][2] < 0.01
+    blind = a["t_s"] > a["t_s"][-1] - 3.0
+    assert np.abs(a["v_true"][blind][:, 2]).max() < 1.5  # a slow, level descent, not a fall
+    assert np.linalg.norm(a["p_true"][-1][:2]) < 0.5  # and not far from where the pose was lost
