@@ -50,6 +50,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which pose stream of the simulated vehicle to fly on")
     m.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP + "; the simulated vehicle gets it too")
 
+    u = sub.add_parser("tui", help="the operator's terminal UI: the daemon's ground station with a screen and keys")
+    _common(u)
+    u.add_argument("--sim", action="store_true", help="start the simulated vehicle (as the demo does) and fly it")
+    u.add_argument("--scenario", metavar="NAME|FILE", help="with --sim: the pushes the simulated vehicle feels")
+    u.add_argument("--vehicle", metavar="URL", help="MAVLink URL (default from [link] url; with --sim: free ports)")
+    u.add_argument("--link", choices=LINK_KINDS, default="mavlink", help="vehicle link implementation")
+    u.add_argument("--mocap", metavar="KIND[:ADDR]", help="pose source (with --sim: the simulated vehicle's)")
+    u.add_argument("--hand-force", type=float, default=1.5, metavar="N",
+                   help="with --sim: the push of the arrow / PgUp / PgDn keys, N (default 1.5)")
+
     k = sub.add_parser("keygen", help="create a MAVLink 2 signing key file (32 random bytes, mode 0600)")
     k.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
 
@@ -110,13 +120,19 @@ def main(argv: list[str] | None = None) -> int:
             from groundstation.analysis import cli as analysis_cli
 
             return analysis_cli.run(args, cfg)
+        if args.command == "tui":
+            from groundstation.tui import app as tui
+
+            opts = tui.TuiOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap,
+                                  hand_force_n=args.hand_force)
+            return tui.main(cfg, opts, sim=args.sim, scenario=args.scenario)
         if args.command == "demo":
             from groundstation import demo
 
             opts = demo.DemoOptions(scenario=args.scenario, report_path=args.report, sim_config=args.sim_config,
                                     mavlink_port=args.mavlink_port, mocap_port=args.mocap_port,
                                     duration_s=args.duration, json_status=args.json, link=args.link,
-                                    mocap=args.mocap)
+                                    mocap=args.mocap, headless=args.headless)
             return asyncio.run(demo.run(cfg, opts)).code
     except config.ConfigError as exc:
         print(f"groundstation: error: {exc}", file=sys.stderr)

@@ -34,6 +34,8 @@ class DemoOptions:
     duration_s: float | None = None  # default: the scenario's length plus take-off and settling
     link: str = "mavlink"
     mocap: str = "sim"  # which of the simulated vehicle's pose streams the ground station reads
+    headless: bool = True  # False: the terminal UI when stdout is a terminal (`groundstation demo` without --headless)
+    hand_port: int | None = None  # TUI: the simulated vehicle's hand port for the push keys (default: a free one)
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -95,6 +97,12 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     if cfg.link.signing_key_file:  # the vehicle signs with the same key
         cmd += ["--signing-key", cfg.link.signing_key_file]
     cmd += _sim_pose_server(opts)
+    use_tui = not opts.headless and not opts.json_status and sys.stdout.isatty() and sys.stderr.isatty()
+    if use_tui:
+        from groundstation.tui.simproc import free_udp_port
+
+        hand = f"127.0.0.1:{opts.hand_port or free_udp_port()}"
+        cmd += ["--hand", hand]
     sim = await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE)
     try:
         ready = await asyncio.wait_for(sim.stdout.readline(), 20.0)
@@ -106,7 +114,14 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
         dopts = daemon.DaemonOptions(vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}", link=opts.link,
                                      duration_s=duration, json_status=opts.json_status, log_stem="flight")
         cfg = cfg.replace("log", dir=str(out))
-        code = await daemon.run(cfg, dopts)
+        if use_tui:  # the same ground station, with the operator's screen and keys
+            from groundstation.tui import app as tui
+
+            code = await tui.run(cfg, tui.TuiOptions(
+                vehicle_url=dopts.vehicle_url, link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
+                log_stem="flight", subtitle=f"demo, scenario {path.stem}"))
+        else:
+            code = await daemon.run(cfg, dopts)
     finally:
         if sim.returncode is None:
             sim.send_signal(signal.SIGINT)

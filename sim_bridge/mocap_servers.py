@@ -59,29 +59,34 @@ def parse_host_port(option: str, value: str) -> tuple[str, int]:
 
 @dataclass(frozen=True)
 class BodyPose:
-    """One rigid body in a system's own world: position (m) and rotation matrix body → world."""
+    """One rigid body in a system's own world: position (m), rotation body → world as a matrix and
+    as a quaternion (x, y, z, w)."""
 
     name: str
     position_m: np.ndarray
     r_body_to_world: np.ndarray
+    quat_xyzw: tuple[float, float, float, float]
     tracked: bool
 
 
-def to_system(c: np.ndarray, position_ned_m, quat_wxyz) -> tuple[np.ndarray, np.ndarray]:
-    """(position, rotation matrix) in a system's world whose axes are C in NED."""
+def to_system(c: np.ndarray, position_ned_m, quat_wxyz) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """(position, rotation matrix, quaternion x, y, z, w) in a system's world whose axes are C in NED:
+    v_sys = Cᵀ v_ned and R_sys = Cᵀ R C, whose quaternion is (w, Cᵀ v) since Cᵀ is a rotation."""
     w, x, y, z = quat_wxyz
     r_ned = Rotation.from_quat([x, y, z, w]).as_matrix()
-    return c.T @ np.asarray(position_ned_m, float), c.T @ r_ned @ c
+    vx, vy, vz = c.T @ np.array([x, y, z])
+    return c.T @ np.asarray(position_ned_m, float), c.T @ r_ned @ c, (float(vx), float(vy), float(vz), float(w))
+
+
+_DECOYS: dict[int, BodyPose] = {}
 
 
 def bodies_of(frame: MocapFrame, body_name: str, c: np.ndarray) -> list[BodyPose]:
     """The decoy and the vehicle, in the system's axes."""
-    out = []
-    for name, p, q, tracked in ((DECOY_BODY, DECOY_POSITION_NED_M, DECOY_QUAT_WXYZ, True),
-                                (body_name, frame.position_ned_m, frame.quat_wxyz, frame.tracking_valid)):
-        pos, r = to_system(c, p, q)
-        out.append(BodyPose(name, pos, r, tracked))
-    return out
+    decoy = _DECOYS.get(id(c))
+    if decoy is None:
+        decoy = _DECOYS[id(c)] = BodyPose(DECOY_BODY, *to_system(c, DECOY_POSITION_NED_M, DECOY_QUAT_WXYZ), True)
+    return [decoy, BodyPose(body_name, *to_system(c, frame.position_ned_m, frame.quat_wxyz), frame.tracking_valid)]
 
 
 # =================================================================================================
@@ -343,8 +348,7 @@ def natnet_frame(frame_number: int, bodies: list[BodyPose], timestamp_s: float, 
     parts.append(struct.pack("<I", len(bodies)))
     for i, b in enumerate(bodies):
         if b.tracked:
-            x, y, z, w = Rotation.from_matrix(b.r_body_to_world).as_quat()
-            parts.append(NAT_RIGID_BODY.pack(i + 1, *b.position_m, x, y, z, w, 0.0002, 0x01))
+            parts.append(NAT_RIGID_BODY.pack(i + 1, *b.position_m, *b.quat_xyzw, 0.0002, 0x01))
         else:
             parts.append(NAT_RIGID_BODY.pack(i + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0x00))
     parts.append(struct.pack("<IIII", 0, 0, 0, 0))  # skeletons, labeled markers, force plates, devices

@@ -21,7 +21,7 @@ import json
 import math
 import time
 
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
@@ -29,7 +29,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 from mavsdk.plugins.offboard import AttitudeRate, Offboard, OffboardError
 
-from groundstation.config import Config
+from groundstation.config import Config, ConfigError
 from groundstation.link import px4
 from groundstation.types import Command, LandedState, Pose, VehicleStatus
 
@@ -115,7 +115,10 @@ class MavsdkLink:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         config.system_id, config.component_id = self.cfg.link.gcs_sysid, self.cfg.link.gcs_compid
         self._mavsdk = Mavsdk(config)
-        await self._mavsdk.add_any_connection(self.mavsdk_url)
+        try:
+            await self._mavsdk.add_any_connection(self.mavsdk_url)
+        except MavsdkConnectionError as exc:
+            raise ConfigError(f"vehicle URL {self.url!r}: MAVSDK cannot open {self.mavsdk_url!r} ({exc})") from None
         timeout = self.cfg.link.heartbeat_timeout_s
         try:
             system = await asyncio.wait_for(self._wait_for_vehicle(), timeout)

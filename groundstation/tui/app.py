@@ -93,6 +93,7 @@ class GroundStationApp(App):
         self._shown = 0
         self.recent_events: deque[Event] = deque(maxlen=100)  # what the log pane got (for recordings)
         self._exiting = False
+        self._stopped_logged = False
         self._kill_deadline: float | None = None
         self._quit_future = None
         self._quit_anyway = False
@@ -169,7 +170,8 @@ class GroundStationApp(App):
         self._automation(now)
         if self._quit_future is not None and self._quit_future.done():
             self._finish_quit()
-        elif self._quit_future is None and self._quit_anyway is False and b.stopped.is_set():
+        elif b.stopped.is_set() and not self._stopped_logged:
+            self._stopped_logged = True
             self.log_event("the ground station stopped", WARN)
 
     def _automation(self, now: float) -> None:
@@ -352,11 +354,13 @@ def main(cfg: Config, opts: TuiOptions, sim: bool = False, scenario: str | None 
     path = demo.scenario_path(scenario) if scenario else None
     out = Path(cfg.log.dir) / time.strftime("tui-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
-    proc = simproc.start(out, path, cfg.vehicle.sysid, opts.vehicle_url, sim_config)
+    kind = (opts.mocap or "sim").partition(":")[0]
+    if kind not in ("sim", "vehicle"):
+        raise ConfigError(f"--mocap {opts.mocap!r} with --sim: sim or vehicle (`groundstation demo --mocap` serves the others)")
+    proc = simproc.start(out, path, cfg.vehicle.sysid, opts.vehicle_url, sim_config,
+                         signing_key=getattr(cfg.link, "signing_key_file", None) or None)
     try:
-        mocap = opts.mocap
-        if mocap is None or ":" not in mocap:
-            mocap = f"{mocap or 'sim'}:{proc.mocap.split(':', 1)[1]}"
+        mocap = opts.mocap if opts.mocap and ":" in opts.mocap else f"{kind}:{proc.mocap.split(':', 1)[1]}"
         cfg = cfg.replace("log", dir=str(out))
         opts = TuiOptions(**{**opts.__dict__, "vehicle_url": proc.vehicle_url, "mocap": mocap,
                              "hand_address": proc.hand, "log_stem": opts.log_stem or "flight",

@@ -174,6 +174,10 @@ class RuntimeThread:
         return True
 
     def takeoff(self) -> concurrent.futures.Future | None:
+        if self._takeoff is not None and not self._takeoff.done():
+            self._post("take-off already in progress", WARN)
+            return self._takeoff
+
         async def go():
             self._log("arm + take-off")
             try:
@@ -258,7 +262,8 @@ class RuntimeThread:
 
 def flight_runtime(cfg: Config, link_kind: str, vehicle_url: str | None, mocap: str | None,
                    log_stem: str | None = None) -> Callable[..., Any]:
-    """The factory `RuntimeThread` calls: the daemon's wiring (same link, mocap, flight log)."""
+    """The factory `RuntimeThread` calls: the daemon's wiring (`daemon.run`: the same link, mocap
+    adapter, flight log and raw MAVLink log), built on the runtime's own thread and loop."""
     from groundstation.link.factory import open_link
     from groundstation.mocap.factory import open_adapter
     from groundstation.runtime import Runtime
@@ -266,10 +271,13 @@ def flight_runtime(cfg: Config, link_kind: str, vehicle_url: str | None, mocap: 
     def make(on_event):
         log = FlightLog(cfg.log.dir, log_stem)
         link = open_link(cfg, link_kind, vehicle_url)
+        if hasattr(link, "on_frame") and hasattr(log, "mavlink"):
+            link.on_frame = log.mavlink  # as the daemon does: the raw MAVLink stream into the flight's .tlog
         try:
             adapter = open_adapter(cfg, mocap)
         except Exception:
             link.close()
+            log.close()
             raise
         rt = Runtime(cfg, link, adapter, log, on_event)
         on_event(time.monotonic(), f"flight log: {log.path}")

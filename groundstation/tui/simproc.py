@@ -48,7 +48,8 @@ class SimProcess:
 
 
 def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_url: str | None = None,
-          sim_config: str | None = None, mocap_port: int | None = None, hand_port: int | None = None) -> SimProcess:
+          sim_config: str | None = None, mocap_port: int | None = None, hand_port: int | None = None,
+          signing_key: str | None = None) -> SimProcess:
     """Start `sim-vehicle` and wait for its ready line; ConfigError if it does not come up."""
     if vehicle_url is None:
         host, port = "127.0.0.1", free_udp_port()
@@ -70,6 +71,8 @@ def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_u
         cmd += ["--scenario", str(scenario)]
     if sim_config:
         cmd += ["--config", sim_config]
+    if signing_key:  # the vehicle signs with the same key, as in the demo
+        cmd += ["--signing-key", signing_key]
     err_path = out_dir / "sim-vehicle.stderr.txt"  # a file, not a pipe: nothing can fill up and block it
     with err_path.open("w") as err_file:
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, cwd=REPO)

@@ -71,8 +71,8 @@ async def main(url: str) -> int:
             climbed = await first(telemetry.subscribe_position_velocity_ned(), lambda pv: pv.position.down_m < -0.5)
             seen["climbed_down_m"] = round(climbed.position.down_m, 3)
             setpoint = AttitudeRate(0.0, 0.0, 0.0, 0.5)  # about hover
-            seen["attitude_euler_deg"] = [round(v, 2) for v in (await first(telemetry.subscribe_attitude_euler())).__dict__.values()
-                                          if isinstance(v, float)]
+            euler = await first(telemetry.subscribe_attitude_euler())
+            seen["attitude_euler_deg"] = [round(euler.roll_deg, 2), round(euler.pitch_deg, 2), round(euler.yaw_deg, 2)]
             await action.land()
             seen["mode_landing"] = (await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.LAND)).name
             seen["landed_state_landing"] = (await first(telemetry.subscribe_landed_state(),

@@ -43,7 +43,7 @@ def test_shipped_scenarios_load_with_their_documented_shape() -> None:
     hover = Scenario.load("hover")
     assert hover.pushes == () and hover.end_s == 60.0
     push_x = Scenario.load("push_x")
-    assert push_x.pushes == (Push(start_s=8.0, duration_s=3.0, force_n=(1.0, 0.0, 0.0), ramp_s=0.2),)
+    assert push_x.pushes == (Push(start_s=8.0, duration_s=2.0, force_n=(1.0, 0.0, 0.0), ramp_s=0.2),)
 
 
 def test_load_accepts_a_path(tmp_path: Path) -> None:

@@ -25,7 +25,7 @@ def bar(value: float, full: float, width: int, colour: str, mark: float | None =
     width = max(width, 1)
     frac = 0.0 if full <= 0 else max(0.0, value / full)
     eighths = min(int(round(frac * width * 8)), width * 8)
-    mark_at = None if mark is None or full <= 0 else min(int(mark / full * width), width - 1)
+    mark_at = None if mark is None or full <= 0 else min(int(mark / full * width + 1e-9), width - 1)
     out = Runs()
     for i in range(width):
         filled = min(max(eighths - 8 * i, 0), 8)

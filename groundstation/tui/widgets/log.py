@@ -15,7 +15,7 @@ KIND_STYLES = {WARN: "bold #ff5f5f", CMD: "bold #5fafff", ACK: "#8a8a8a"}
 class EventLog(RichLog):
     DEFAULT_CSS = """
     EventLog { height: 1fr; min-height: 3; border-top: solid #8a8a8a; border-title-align: left;
-               scrollbar-size-vertical: 1; background: $surface; }
+               scrollbar-size-vertical: 1; overflow-x: hidden; background: $surface; }
     """
 
     def __init__(self, t0: float | None = None, **kw):

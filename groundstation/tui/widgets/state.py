@@ -6,7 +6,7 @@ from rich.text import Text
 
 from groundstation.tui.widgets.base import DIM, WARN, FrameWidget
 
-NIS_HIGH = 30.0  # 6 measured dimensions: a NIS this large means the poses disagree with the model
+NIS_HIGH = 100.0  # 6 measured dimensions: this large, the poses disagree with the model ([safety] max_nis)
 
 
 class StatePanel(FrameWidget):
@@ -19,7 +19,7 @@ class StatePanel(FrameWidget):
         t = Text(no_wrap=True, overflow="crop")
         t.append("NED " + " ".join(f"{c:>7}" for c in "xyz") + "     ", style=DIM)
         t.append("│ estimator ", style=DIM)
-        healthy = f.estimator_healthy and f.nis < NIS_HIGH
+        healthy = f.estimator_healthy
         t.append("ok" if healthy else "UNHEALTHY", style="bold #3fbf5f" if healthy else f"bold {WARN}")
         t.append(f"  NIS {f.nis:5.2f}", style="" if f.nis < NIS_HIGH else WARN)
         rows = (("pos", f.position, "m"), ("ref", f.reference, "m"), ("vel", f.velocity, "m/s"))

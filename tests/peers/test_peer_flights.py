@@ -1,0 +1,79 @@
+"""The foundation's end-to-end flight (tests/e2e/test_demo_flight.py, same assertions) on the real
+peers: `--link mavsdk`, and `--mocap qualisys | natnet | vehicle`, i.e. the simulated vehicle's pose
+through the real qtm-rt and natnet client libraries and its own telemetry. Two processes, real
+UDP/TCP on loopback. To save time the scenario is push_x shortened (one 1 N push of 2 s at 7 s,
+landing 21 s after start); each report is also written to the test's tmp dir and printed.
+
+And the MAVSDK-only client (tests/peers/mavsdk_offboard_flight.py) flying the simulated vehicle.
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from peer_helpers import REPO, free_port
+
+SCENARIO = """\
+name = "push_short"
+description = "push_x shortened: one 1 N +x push for 2 s (0.2 s ramps), 7 s after take-off"
+time_reference = "takeoff"
+duration_s = 13.0
+
+[[push]]
+start_s = 7.0
+duration_s = 2.0
+force_n = [1.0, 0.0, 0.0]
+ramp_s = 0.2
+"""
+DURATION_S = 21.0  # land 21 s after the daemon starts: take-off, calibration, the push, a 10 s hold
+
+
+@pytest.mark.parametrize("peer", [["--link", "mavsdk"], ["--mocap", "qualisys"], ["--mocap", "natnet"],
+                                  ["--mocap", "vehicle"]], ids=lambda p: " ".join(p))
+def test_demo_flight_on_real_peers(tmp_path, peer):
+    scenario = tmp_path / "push_short.toml"
+    scenario.write_text(SCENARIO)
+    report = tmp_path / "report.json"
+    res = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", "demo", "--headless", "--scenario", str(scenario),
+         "--report", str(report), "--mavlink-port", str(free_port()), "--mocap-port", str(free_port()),
+         "--duration", str(DURATION_S), "--set", f"log.dir='{tmp_path}'", *peer],
+        capture_output=True, text=True, timeout=120, cwd=REPO)
+    print(" ".join(peer), res.stdout[res.stdout.find("take-off"):])
+    assert res.returncode == 0, res.stderr[-3000:]
+    r = json.loads(report.read_text())
+    assert r["takeoff_ok"] and r["landed_ok"]
+    assert r["max_height_m"] == pytest.approx(1.0, abs=0.08)
+    assert r["false_switches"] == 0
+    assert len(r["interaction_intervals"]) == 1
+    assert r["detect_delay_s"][0] <= 0.3 + 0.2
+    assert r["force_rms_error_n"] < 0.1
+    assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
+    assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.2)
+    assert r["hold_drift"] and r["hold_drift"][0]["drift_m"] < 0.05
+    events = next(tmp_path.glob("demo-*/flight.events.txt")).read_text()
+    for text in ("OFFBOARD accepted", "armed", "interaction", "touchdown", "disarmed"):
+        assert text in events
+    assert "MPC_THR_HOVER from the vehicle" in res.stderr
+
+
+def test_mavsdk_only_client_flies_the_simulated_vehicle(tmp_path):
+    port = free_port()
+    sim = subprocess.Popen([sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{port}",
+                            "--mocap", f"127.0.0.1:{free_port()}", "--duration", "60"],
+                           stdout=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        assert sim.stdout.readline().startswith("sim-vehicle ready")
+        res = subprocess.run([sys.executable, str(REPO / "tests" / "peers" / "mavsdk_offboard_flight.py"),
+                              f"udpin://127.0.0.1:{port}"], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+        seen = json.loads(res.stdout.strip().splitlines()[-1])
+        print(seen)
+        assert seen["armed_at_start"] is False and seen["mode_at_start"] == "HOLD" and seen["landed_at_start"] == "ON_GROUND"
+        assert seen["mode_offboard"] == "OFFBOARD" and seen["in_air"] is True and seen["climbed_down_m"] < -0.5
+        assert seen["mode_landing"] == "LAND" and seen["landed_state_landing"] == "LANDING" and seen["landed"] == "ON_GROUND"
+        assert seen["armed_at_end"] is False and abs(seen["final_down_m"]) < 0.05
+    finally:
+        sim.terminate()
+        sim.wait(10)
