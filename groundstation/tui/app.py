@@ -10,6 +10,7 @@ with a hand port (`--sim`): arrows / PgUp / PgDn push the simulated vehicle whil
 from __future__ import annotations
 
 import asyncio
+import gc
 import sys
 import time
 from collections import deque
@@ -38,6 +39,11 @@ EXIT_LAND_TIMEOUT_S = 40.0
 # The UI and the control loop share the GIL: a thread waking up for a mocap datagram waits up to one
 # switch interval (CPython's default: 5 ms) for a busy UI thread to let go, at every I/O call.
 GIL_SWITCH_INTERVAL_S = 0.0005
+# A full (generation 2) garbage collection walks every object in the process (Textual's too) with the
+# GIL held: 45–70 ms measured, a stall of the control loop. gc.freeze() moves what is alive into a
+# permanent generation the collector no longer walks; it is cheap (no traversal) and repeated, so
+# long-lived objects made later (log lines, the plot's history) are frozen too.
+GC_FREEZE_EVERY_S = 20.0
 
 
 @dataclass
@@ -124,6 +130,9 @@ class GroundStationApp(App):
             self.set_interval(1.0 / self.opts.refresh_hz, self._refresh)
         if self.hand is not None:
             self.set_interval(1.0 / SEND_HZ, self._hand_tick)
+        if self.backend is not None:
+            self.set_timer(1.0, self._freeze_heap)
+            self.set_interval(GC_FREEZE_EVERY_S, self._freeze_heap)
 
     def check_action(self, action: str, parameters: tuple) -> bool | None:
         if action == "push" and self.hand is None:
@@ -184,6 +193,9 @@ class GroundStationApp(App):
             self._auto_land_done = True
             self.log_event(f"duration {self.opts.duration_s:.0f} s over: landing", CMD)
             b.land()
+
+    def _freeze_heap(self) -> None:
+        gc.freeze()
 
     def _hand_tick(self) -> None:
         self.hand.tick()

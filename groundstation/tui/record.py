@@ -1,10 +1,12 @@
 """Recorded screens: a frame, the plot's history and the log lines, as JSON, and a tool that records
 them (and the docs' screenshot) from a real flight of the simulated vehicle.
 
-    python -m groundstation.tui.record OUT_DIR [--size 100x30]
+    python -m groundstation.tui.record OUT_DIR [--size 100x30] [--no-json] [--no-screenshot]
 
 flies `sim-vehicle` from the TUI (take-off by key, two hand pushes), and writes position.json and
 interaction.json (what the snapshot tests render) and tui.svg / tui.png (the interaction screen).
+The docs' screenshot: `... record docs --no-json`; the snapshot tests' recordings:
+`... record tests/tui/snapshots --size 80x24 --no-screenshot`.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ def load(data: dict) -> tuple[float, Frame, list[Sample], list[Event]]:
     return data["t0"], Frame.from_dict(data["frame"]), samples, events
 
 
-async def _fly(out: Path, size: tuple[int, int]) -> None:
+async def _fly(out: Path, size: tuple[int, int], write_json: bool = True, screenshot: bool = True) -> None:
     from textual import events as tevents
 
     from groundstation import config
@@ -72,15 +74,18 @@ async def _fly(out: Path, size: tuple[int, int]) -> None:
             app.post_message(tevents.Key("t", "t"))
             await until(lambda: app.latest.mode == "position", 30)
             await pilot.pause(3.0)
-            (out / "position.json").write_text(json.dumps(dump(app)) + "\n")
+            if write_json:
+                (out / "position.json").write_text(json.dumps(dump(app)) + "\n")
             await push("up", 1.2)
             await pilot.pause(2.5)
             await push("right", 0.8)
             await until(lambda: app.latest.mode == "interaction", 3)
             await push("right", 0.4)
-            (out / "interaction.json").write_text(json.dumps(dump(app)) + "\n")
-            app.save_screenshot("tui.svg", str(out))
-            save_png(app, out / "tui.png")
+            if write_json:
+                (out / "interaction.json").write_text(json.dumps(dump(app)) + "\n")
+            if screenshot:
+                app.save_screenshot("tui.svg", str(out))
+                save_png(app, out / "tui.png")
             app.post_message(tevents.Key("q", "q"))
             await until(lambda: not app.is_running, 40)
     finally:
@@ -94,10 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m groundstation.tui.record", description=__doc__.split("\n\n")[0])
     p.add_argument("out", type=Path)
     p.add_argument("--size", default="100x30", help="terminal size WxH (default 100x30)")
+    p.add_argument("--no-json", action="store_true", help="no position.json / interaction.json")
+    p.add_argument("--no-screenshot", action="store_true", help="no tui.svg / tui.png")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.size.lower().split("x"))
     args.out.mkdir(parents=True, exist_ok=True)
-    asyncio.run(_fly(args.out, (w, h)))
+    asyncio.run(_fly(args.out, (w, h), not args.no_json, not args.no_screenshot))
     return 0
 
 
