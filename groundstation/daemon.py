@@ -8,6 +8,7 @@ With `json_status` it prints one status object per line, once a second.
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import signal
 import sys
@@ -64,6 +65,7 @@ async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
     code = 0
     try:
         await rt.start()
+        gc.freeze()  # what exists now lives for the whole flight: keep full collections off the tick
         if runtime_ready is not None:
             runtime_ready(rt)
         if opts.takeoff and not stop.is_set():

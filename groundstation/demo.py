@@ -21,6 +21,7 @@ from groundstation.config import Config, ConfigError
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 SETTLE_AFTER_SCENARIO_S = 6.0
 TAKEOFF_ALLOWANCE_S = 8.0  # take-off, calibration and settling before the scenario clock matters
+TRUTH_AFTER_LANDING_S = 0.5  # let the simulator log the disarmed vehicle before it is stopped
 
 
 @dataclass
@@ -124,6 +125,7 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
             code = await daemon.run(cfg, dopts)
     finally:
         if sim.returncode is None:
+            await asyncio.sleep(TRUTH_AFTER_LANDING_S)
             sim.send_signal(signal.SIGINT)
             try:
                 await asyncio.wait_for(sim.wait(), 5.0)

@@ -106,6 +106,7 @@ class ControlLoop:
         self._last_pose_t_s = -math.inf
         self._last_step_s: float | None = None
         self._ground_z = 0.0
+        self._was_near_ground = True
         self._yaw = 0.0
         self._hold = np.zeros(3)
         self._braking = False
@@ -137,6 +138,7 @@ class ControlLoop:
             return False
         st = self.estimator.predicted(now_s)
         self._ground_z = float(st.position_ned_m[2])
+        self._was_near_ground = True
         self.envelope.set_floor(self._ground_z - self.cfg.mission.min_height_m)
         self._yaw = frames.yaw_of(st.q_frd_to_ned)
         goal = st.position_ned_m - np.array([0.0, 0.0, self.cfg.mission.takeoff_height_m])
@@ -234,7 +236,6 @@ class ControlLoop:
             now_s, self._last_cmd.thrust_norm * frames.GRAVITY_M_S2 / self.hover_thrust,
             self._last_cmd.rates_frd_rad_s)
         if self.mode in (Mode.IDLE, Mode.LANDED):
-            self.estimator.reset_force()  # resting on the floor: its reaction is not a push
             self._est = self.estimator.state()
             return self._send(Command.idle(now_s))
         if self.mode == Mode.LINK_LOST:
@@ -249,8 +250,12 @@ class ControlLoop:
             return self._send(self._blind_descent(now_s, st.q_frd_to_ned))
 
         height = self._ground_z - float(st.position_ned_m[2])
-        if height < GROUND_CLEARANCE_M:
-            self.estimator.reset_force()  # ground contact is not a push
+        # near the floor its reaction is in f̂: not a push, never compensated; the force states
+        # keep it (so velocity stays consistent) and are cleared once, as the vehicle lifts off
+        near_ground = height < GROUND_CLEARANCE_M
+        if self.mode == Mode.TAKEOFF and self._was_near_ground and not near_ground:
+            self.estimator.reset_force()
+        self._was_near_ground = near_ground
         est = self._est = self.estimator.state()
         force = est.force_ned_n - self.force_offset_ned_n
         self._check_estimator(now_s, est)
@@ -259,7 +264,7 @@ class ControlLoop:
 
         self._advance_mission(now_s, dt, st, force, vehicle)
         compensate = self.mode in (Mode.TAKEOFF, Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
-            and height >= GROUND_CLEARANCE_M
+            and not near_ground
         torque_rate = self._torque_to_rate * est.torque_frd_nm if compensate else None
         out = self.controller.update(
             self.admittance.reference(self._yaw), st.position_ned_m, st.velocity_ned_m_s,
@@ -433,8 +438,9 @@ class ControlLoop:
             self._pred, self._est = self.estimator.predicted(now_s), self.estimator.state()
         st, est = self._pred, self._est
         ready = est is not None
-        force = est.force_ned_n - self.force_offset_ned_n if ready else np.zeros(3)
         z3 = np.zeros(3)
+        resting = self.mode in (Mode.IDLE, Mode.LANDED)  # f̂ is then the floor's reaction: not shown
+        force = est.force_ned_n - self.force_offset_ned_n if ready and not resting else z3
         return LoopStatus(
             t_s=now_s, mode=self.mode, admittance_enabled=self.admittance_enabled,
             position_ned_m=st.position_ned_m if ready else z3,

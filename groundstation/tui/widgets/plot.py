@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 from rich.text import Text
 
-from groundstation.tui.frame import Sample
-from groundstation.tui.frame import History
+from groundstation.tui.frame import History, Sample
 from groundstation.tui.widgets.base import (AXIS_COLOURS, DIM, INTERACTION_SHADE, NORM_COLOUR, THRESHOLD,
                                             FrameWidget, Runs)
 from groundstation.tui.widgets.forcebar import nice_above
