@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(VENV)/bin/groundstation demo $(ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest -q $(ARGS)
+	$(PY) -m pytest -q -n 2 --dist loadfile $(ARGS)
 
 bench: $(STAMP)
 	$(PY) bench/bench_ukf.py

@@ -406,10 +406,10 @@ class ControlLoop:
         self._est_t_s = now_s
 
     def _fuse(self, pose: Pose) -> None:
-        if self._est_t_s is not None and pose.t_s <= self._est_t_s:
-            self.gate.rejected["late"] += 1  # the filter has already moved past its capture time
-            return
         if self.gate.check(pose) is not None:
+            return
+        if self._est_t_s is not None and pose.t_s <= self._est_t_s:
+            self.gate.rejected["late"] += 1  # the filter has already dead-reckoned past its capture time
             return
         if self._est_t_s is None:
             self.estimator.initialize(pose, pose.t_s)
