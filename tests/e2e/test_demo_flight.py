@@ -31,3 +31,15 @@ def test_demo_push_over_udp_between_processes(tmp_path):
     events = next(tmp_path.glob("demo-*/flight.events.txt")).read_text()
     for text in ("OFFBOARD accepted", "armed", "interaction", "touchdown", "disarmed"):
         assert text in events
+
+    # the Fig. 4 style figure of that flight, from its saved log
+    log = next(tmp_path.glob("demo-*/flight.csv"))
+    png = tmp_path / "flight.png"
+    res = subprocess.run([sys.executable, "-m", "groundstation.cli", "plot", str(log), "--out", str(png)],
+                         capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    import matplotlib.image
+
+    image = matplotlib.image.imread(png)
+    assert image.shape[0] > 600 and image.shape[1] > 800
+    assert image[..., :3].std() > 0.05  # drawn, not blank
