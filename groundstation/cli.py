@@ -137,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     except config.ConfigError as exc:
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a port in use, an unwritable log directory, ...
+        print(f"groundstation: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     return 2

@@ -154,3 +154,21 @@ class UdpRelay:
             t.join(1)
         self._a.close()
         self._b.close()
+
+
+def assert_good_push_flight(report: dict, events: str) -> None:
+    """What a demo flight with one 1 N push must show (issue numbers, from the report)."""
+    import pytest
+
+    r = report
+    assert r["takeoff_ok"] and r["landed_ok"]
+    assert r["max_height_m"] == pytest.approx(1.0, abs=0.08)
+    assert r["false_switches"] == 0
+    assert len(r["interaction_intervals"]) == 1
+    assert r["detect_delay_s"][0] <= 0.3 + 0.2
+    assert r["force_rms_error_n"] < 0.1
+    assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
+    assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.2)
+    assert r["hold_drift"] and r["hold_drift"][0]["drift_m"] < 0.05
+    for text in ("OFFBOARD accepted", "armed", "interaction", "touchdown", "disarmed"):
+        assert text in events

@@ -4,7 +4,23 @@ from __future__ import annotations
 
 from typing import Protocol
 
+from groundstation.config import Config
+
 from groundstation.types import Command, Pose, VehicleStatus
+
+
+# ODOMETRY.pose_covariance is the upper triangle of a 6x6 matrix: these are its diagonal entries
+_POSE_COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
+
+
+def odometry_pose_covariance(cfg: Config, unknown: float | None) -> list:
+    """ODOMETRY.pose_covariance from the mocap noise the estimator assumes: position m², attitude
+    rad² on the diagonal, `unknown` (NaN on the wire) everywhere else."""
+    cov = [unknown] * 21
+    pos_var, att_var = cfg.estimator.position_noise_m**2, cfg.estimator.attitude_noise_rad**2
+    for i, idx in enumerate(_POSE_COV_DIAGONAL):
+        cov[idx] = pos_var if i < 3 else att_var
+    return cov
 
 
 class VehicleLink(Protocol):

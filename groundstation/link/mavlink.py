@@ -27,6 +27,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from groundstation.config import Config  # noqa: E402
 from groundstation.link import px4  # noqa: E402
+from groundstation.link.base import odometry_pose_covariance  # noqa: E402
 from groundstation.link.signing import Signing, read_key  # noqa: E402
 from groundstation.types import Command, LandedState, Pose, VehicleStatus  # noqa: E402
 
@@ -37,8 +38,6 @@ ACK_TIMEOUT_S = 0.5
 ACK_RETRIES = 3
 MAX_DATAGRAMS_PER_WAKEUP = 100
 SIGNING_LINK_ID = 0
-# ODOMETRY.pose_covariance is the upper triangle of a 6x6 matrix: these are its diagonal entries
-_POSE_COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
 
 
 class MavlinkLink:
@@ -67,11 +66,7 @@ class MavlinkLink:
         self._heartbeat_seen = asyncio.Event()
         self._tasks: list[asyncio.Task] = []
         self._loop: asyncio.AbstractEventLoop | None = None
-        odo_cov = [math.nan] * 21
-        pos_var, att_var = cfg.estimator.position_noise_m**2, cfg.estimator.attitude_noise_rad**2
-        for i, idx in enumerate(_POSE_COV_DIAGONAL):
-            odo_cov[idx] = pos_var if i < 3 else att_var
-        self._odo_cov = odo_cov
+        self._odo_cov = odometry_pose_covariance(cfg, math.nan)
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def connect(self) -> None:

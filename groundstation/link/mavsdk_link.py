@@ -31,12 +31,11 @@ from mavsdk.plugins.offboard import AttitudeRate, Offboard, OffboardError
 
 from groundstation.config import Config, ConfigError
 from groundstation.link import px4
+from groundstation.link.base import odometry_pose_covariance
 from groundstation.types import Command, LandedState, Pose, VehicleStatus
 
 MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, MAV_ESTIMATOR_TYPE_VISION = 1, 12, 2
 MAV_MODE_FLAG_SAFETY_ARMED = 128
-# ODOMETRY.pose_covariance is the upper triangle of a 6x6 matrix: these are its diagonal entries
-_POSE_COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
 SYSTEM_POLL_S = 0.05
 
 
@@ -103,11 +102,7 @@ class MavsdkLink:
         self.mavsdk_flight_mode = None  # MAVSDK's own reading of the mode (telemetry.FlightMode)
         self.attitude_q = None  # latest telemetry: Quaternion (w, x, y, z, timestamp_us), body FRD → NED
         self.position_velocity_ned = None  # latest telemetry: PositionVelocityNed (m, m/s)
-        odo_cov = [None] * 21
-        pos_var, att_var = cfg.estimator.position_noise_m**2, cfg.estimator.attitude_noise_rad**2
-        for i, idx in enumerate(_POSE_COV_DIAGONAL):
-            odo_cov[idx] = pos_var if i < 3 else att_var
-        self._odo_cov = odo_cov
+        self._odo_cov = odometry_pose_covariance(cfg, None)
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def connect(self) -> None:

@@ -13,6 +13,7 @@ import sys
 
 import pytest
 from peer_helpers import REPO, free_port
+from procs import assert_good_push_flight
 
 SCENARIO = """\
 name = "push_short"
@@ -42,19 +43,8 @@ def test_demo_flight_on_real_peers(tmp_path, peer):
         capture_output=True, text=True, timeout=120, cwd=REPO)
     print(" ".join(peer), res.stdout[res.stdout.find("take-off"):])
     assert res.returncode == 0, res.stderr[-3000:]
-    r = json.loads(report.read_text())
-    assert r["takeoff_ok"] and r["landed_ok"]
-    assert r["max_height_m"] == pytest.approx(1.0, abs=0.08)
-    assert r["false_switches"] == 0
-    assert len(r["interaction_intervals"]) == 1
-    assert r["detect_delay_s"][0] <= 0.3 + 0.2
-    assert r["force_rms_error_n"] < 0.1
-    assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
-    assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.2)
-    assert r["hold_drift"] and r["hold_drift"][0]["drift_m"] < 0.05
     events = next(tmp_path.glob("demo-*/flight.events.txt")).read_text()
-    for text in ("OFFBOARD accepted", "armed", "interaction", "touchdown", "disarmed"):
-        assert text in events
+    assert_good_push_flight(json.loads(report.read_text()), events)
     assert "MPC_THR_HOVER from the vehicle" in res.stderr
 
 
