@@ -33,6 +33,11 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
     tt = truth["t_mono_s"] - t0 if truth else None
     threshold = threshold_n if threshold_n is not None else 0.3
     inter = intervals(t, mode == "interaction")
+    # on take-off and landing f̂ also holds the floor's reaction: draw it only while hovering
+    hovering = np.isin(mode, ("calibrating", "position", "interaction"))
+
+    def shown(values) -> np.ndarray:
+        return np.where(hovering, np.asarray(values, float), np.nan)
 
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True)
     panels = [("x", "x (north) [m]", 1.0), ("z", "height [m]", -1.0)]
@@ -41,7 +46,7 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
         ax.plot(t, sign * np.array(log[f"{name}_m"]), "-", color="tab:blue", label="position (estimate)")
         ax.set_ylabel(label)
         fax = ax.twinx()
-        fax.plot(t, sign * np.array(log[f"f{name}_n"]), ":", color="tab:red", label="estimated force")
+        fax.plot(t, sign * shown(log[f"f{name}_n"]), ":", color="tab:red", label="estimated force")
         if truth is not None:
             fax.plot(tt, sign * truth[f"f{name}_n"], "-", color="black", lw=0.8, label="true force (simulator)")
         fax.set_ylabel(f"force {'up' if sign < 0 else 'north'} [N]", color="tab:red")
@@ -50,7 +55,7 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
         lines = ax.get_lines() + fax.get_lines()
         ax.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8, ncol=2)
     ax = axes[2]
-    ax.plot(t, log["f_norm_n"], color="tab:red", label="|f̂|")
+    ax.plot(t, shown(log["f_norm_n"]), color="tab:red", label="|f̂|")
     if truth is not None:
         f_true = np.linalg.norm(np.column_stack([truth[c] for c in ("fx_n", "fy_n", "fz_n")]), axis=1)
         ax.plot(tt, f_true, color="black", lw=0.8, label="|f| true (simulator)")

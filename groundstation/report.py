@@ -160,7 +160,7 @@ def table(r: dict) -> str:
         ("interaction intervals (s)", ", ".join(f"{a:.1f}–{b:.1f}" for a, b in r["interaction_intervals"]), ""),
         ("mode switches", str(r["switches"]), "2 per push"),
         ("false switches", str(r["false_switches"]), "0"),
-        ("detection delay per push (s)", ", ".join(f(d, "{:.2f}") for d in r["detect_delay_s"]), "dwell + 0.2"),
+        ("detection delay per push (s)", ", ".join(f(d, "{:.2f}") for d in r["detect_delay_s"]), "≤ dwell + 0.2 for a brisk 1 N push"),
         ("f̂ RMS error on the plateaus (N)", f(r["force_rms_error_n"]), "< 0.1"),
         ("felt mass (kg)", f(r["apparent_mass_kg"]), f"{r['configured_mass_kg']:g}"),
         ("felt damping (N·s/m)", f(r["apparent_damping_ns_per_m"]), f"{r['configured_damping_ns_per_m']:g}"),
