@@ -50,6 +50,18 @@ class MocapStats:
                 "latency_ms": None if self.latency_s is None else round(1e3 * self.latency_s, 2)}
 
 
+def split_address(address: str, default_host: str, default_port: int | None = None) -> tuple[str, int]:
+    """(host, port) of a "host:port" address; a missing host or port takes the default."""
+    host, sep, port = address.rpartition(":")
+    if not sep:
+        host, port = address, ""
+    if not port:
+        if default_port is None:
+            raise ValueError(f"address {address!r}: expected host:port")
+        port = str(default_port)
+    return host or default_host, int(port)
+
+
 class MocapAdapter(Protocol):
     stats: MocapStats
 

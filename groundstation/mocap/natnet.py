@@ -29,7 +29,7 @@ from natnet.packet_buffer import PacketBuffer
 
 from groundstation import frames
 from groundstation.config import ConfigError
-from groundstation.mocap.base import MocapStats, PoseQueue
+from groundstation.mocap.base import MocapStats, PoseQueue, split_address
 from groundstation.mocap.clock import FrameTracker, RemoteClock
 from groundstation.types import Pose
 
@@ -72,10 +72,7 @@ class NatNetMocap:
 
     def __init__(self, address: str, body_name: str, up_axis: str = "auto", local_address: str = "0.0.0.0",
                  multicast_group: str = ""):
-        host, sep, port = address.rpartition(":")
-        if not sep:
-            host, port = address, str(DEFAULT_COMMAND_PORT)
-        self.host, self.command_port = host or "127.0.0.1", int(port)
+        self.host, self.command_port = split_address(address, "127.0.0.1", DEFAULT_COMMAND_PORT)
         self.body_name = body_name
         self.up_axis = "y" if up_axis == "auto" else up_axis
         self.multicast_group = multicast_group

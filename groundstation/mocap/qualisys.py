@@ -22,7 +22,7 @@ import qtm_rt
 
 from groundstation import frames
 from groundstation.config import ConfigError
-from groundstation.mocap.base import MocapStats, PoseQueue
+from groundstation.mocap.base import MocapStats, PoseQueue, split_address
 from groundstation.mocap.clock import FrameTracker, RemoteClock
 from groundstation.types import Pose
 
@@ -51,10 +51,7 @@ class QualisysMocap:
     forwards_as_vision = True
 
     def __init__(self, address: str, body_name: str, latency_s: float = 0.0, up_axis: str = "z"):
-        host, sep, port = address.rpartition(":")
-        if not sep:
-            host, port = address, str(DEFAULT_PORT)
-        self.host, self.port = host or "127.0.0.1", int(port)
+        self.host, self.port = split_address(address, "127.0.0.1", DEFAULT_PORT)
         self.body_name = body_name
         self.up_axis = "z" if up_axis == "auto" else up_axis
         self.stats = MocapStats()

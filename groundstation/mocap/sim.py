@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from groundstation.mocap.base import MocapStats, PoseQueue
+from groundstation.mocap.base import MocapStats, PoseQueue, split_address
 from groundstation.types import Pose
 
 HEADER = struct.Struct("<4sBBHIId3d4d")
@@ -37,8 +37,7 @@ def parse(datagram: bytes) -> tuple[str, int, float, bool, np.ndarray, np.ndarra
 
 class SimMocap(asyncio.DatagramProtocol):
     def __init__(self, address: str, body_name: str):
-        host, _, port = address.rpartition(":")
-        self.bind = (host or "0.0.0.0", int(port))
+        self.bind = split_address(address, "0.0.0.0")
         self.body_name = body_name
         self.stats = MocapStats()
         self._queue = PoseQueue()
