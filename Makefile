@@ -19,7 +19,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile $(ARGS)
 
 bench: $(STAMP)
-	$(PY) bench/bench_ukf.py
+	$(VENV)/bin/groundstation bench $(ARGS)
 
 clean:
 	rm -rf $(VENV) logs .pytest_cache

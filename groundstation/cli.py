@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--duration", type=float, metavar="S", help="land after S seconds")
     d.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
     d.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP)
+    d.add_argument("--vehicles", type=int, metavar="N",
+                   help="fly N vehicles numbered k = 1..N: sysid k, mocap body quad<k>, [link] url port + k - 1 "
+                        "(or list them in the config's [[vehicles]])")
 
     m = sub.add_parser("demo", help="fly the built-in simulated vehicle on a scenario")
     _common(m)
@@ -49,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--mocap", choices=DEMO_MOCAP_KINDS, default="sim",
                    help="which pose stream of the simulated vehicle to fly on")
     m.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP + "; the simulated vehicle gets it too")
+    m.add_argument("--vehicles", type=int, default=1, metavar="N",
+                   help="fly a simulated fleet of N side by side (sysid k, body quad<k>, ports + k - 1)")
+    m.add_argument("--stagger", type=float, default=2.0, metavar="S",
+                   help="with --vehicles: vehicle k feels the scenario's pushes (k - 1) * S seconds later")
 
     u = sub.add_parser("tui", help="the operator's terminal UI: the daemon's ground station with a screen and keys")
     _common(u)
@@ -75,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help=argparse.SUPPRESS)
     p.add_argument("--set", action="append", default=[], help=argparse.SUPPRESS)
 
+    b = sub.add_parser("bench", help="benchmarks: estimator step, tick latency in the daemon, vehicles per process")
+    from bench import run as bench_run
+
+    bench_run.add_arguments(b)
+
     a = sub.add_parser("analyze", help="near-hover analysis (paper Section III): eigenvalues and separation")
     _common(a)
     from groundstation.analysis import cli as analysis_cli
@@ -93,12 +105,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote a new 32-byte signing key to {args.file} (mode 0600); give the same file to the vehicle",
                   file=sys.stderr)
             return 0
+        if args.command == "bench":
+            from bench import run as bench_run
+
+            return bench_run.run_cli(args)
         cfg = config.load(args.config, args.set)
         if getattr(args, "signing_key", None):
             cfg = cfg.replace("link", signing_key_file=args.signing_key)
         if args.command == "daemon":
             from groundstation import daemon
 
+            if args.vehicles is not None:
+                cfg = cfg.with_fleet(args.vehicles)
             opts = daemon.DaemonOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap, takeoff=not args.no_takeoff,
                                         duration_s=args.duration, json_status=args.json)
             return asyncio.run(daemon.run(cfg, opts))
@@ -132,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
             opts = demo.DemoOptions(scenario=args.scenario, report_path=args.report, sim_config=args.sim_config,
                                     mavlink_port=args.mavlink_port, mocap_port=args.mocap_port,
                                     duration_s=args.duration, json_status=args.json, link=args.link,
-                                    mocap=args.mocap, headless=args.headless)
+                                    mocap=args.mocap, headless=args.headless, vehicles=args.vehicles,
+                                    stagger_s=args.stagger)
             return asyncio.run(demo.run(cfg, opts)).code
     except config.ConfigError as exc:
         print(f"groundstation: error: {exc}", file=sys.stderr)

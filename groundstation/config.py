@@ -146,6 +146,16 @@ class LogConfig:
 
 
 @dataclass(frozen=True)
+class FleetEntry:
+    """One `[[vehicles]]` entry: the keys that differ from the sections above for that vehicle."""
+
+    sysid: int  # [vehicle] sysid
+    body_name: str  # [mocap] body_name
+    url: str  # [link] url; "" = the one in [link] (a link shared with the other vehicles)
+    overrides: tuple[tuple[str, Any], ...] = ()  # ("section.key", value) of its `set` table
+
+
+@dataclass(frozen=True)
 class Config:
     vehicle: VehicleConfig
     controller: ControllerConfig
@@ -157,10 +167,49 @@ class Config:
     link: LinkConfig
     mocap: MocapConfig
     log: LogConfig
+    vehicles: tuple[FleetEntry, ...] = ()  # [[vehicles]]: empty = the one vehicle of the sections above
 
     def replace(self, section: str, **values: Any) -> "Config":
         """A copy with some keys of one section changed (validated like a file)."""
-        return _build(_merge(dataclasses.asdict(self), {section: values}, "--set"), "--set")
+        return _build(_merge(_data(self), {section: values}, "--set"), "--set")
+
+    def fleet(self, source: str = "") -> list["Config"]:
+        """One config per vehicle: the sections above with each `[[vehicles]]` entry's keys applied
+        (each without [[vehicles]]); just [self] when there are none."""
+        if not self.vehicles:
+            return [self]
+        base = _data(self)
+        base.pop("vehicles")
+        out = []
+        for i, entry in enumerate(self.vehicles, 1):
+            where = f"{source}{': ' if source else ''}[[vehicles]] #{i} (sysid {entry.sysid})"
+            data = _merge(base, {"vehicle": {"sysid": entry.sysid}, "mocap": {"body_name": entry.body_name},
+                                 "link": {"url": entry.url or self.link.url}}, where)
+            for key, value in entry.overrides:
+                section, _, name = key.partition(".")
+                data = _merge(data, {section: {name: value}}, f"{where} set")
+            out.append(_build(data, where))
+        return out
+
+    def with_fleet(self, count: int) -> "Config":
+        """`count` vehicles numbered k = 1..count as the simulated fleet numbers them: sysid k,
+        mocap body "quad<k>" (the [mocap] body_name's trailing digits replaced by k), link port
+        [link] url's port + k − 1; `count` = 1 leaves the config as it is."""
+        if count < 1 or count > 255:
+            raise ConfigError(f"--vehicles {count}: expected 1..255")
+        if count == 1:
+            return self
+        scheme, sep, rest = self.link.url.rpartition(":")
+        if not sep or not rest.isdigit():
+            raise ConfigError(f"--vehicles {count}: [link] url = {self.link.url!r} has no port to count up from")
+        stem = self.mocap.body_name.rstrip("0123456789") or self.mocap.body_name
+        if int(rest) + count - 1 > 65535:
+            raise ConfigError(f"--vehicles {count}: [link] url port {rest} + {count - 1} is beyond 65535")
+        entries = tuple(FleetEntry(self.vehicle.sysid + k - 1, f"{stem}{k}", f"{scheme}:{int(rest) + k - 1}")
+                        for k in range(1, count + 1))
+        cfg = dataclasses.replace(self, vehicles=entries)
+        _check_fleet(cfg, f"--vehicles {count}")
+        return cfg
 
 
 MOCAP_KINDS = ("sim", "qualisys", "natnet", "libmotioncapture", "vehicle")
@@ -187,11 +236,18 @@ def _read(path: Path) -> dict:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
-def _parse_override(item: str) -> dict:
+def _data(cfg: Config) -> dict:
+    """The config as the nested dict a file gives (the inverse of _build)."""
+    data = {f.name: dataclasses.asdict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name != "vehicles"}
+    data["vehicles"] = list(cfg.vehicles)
+    return data
+
+
+def _parse_override(item: str, source: str = "--set") -> dict:
     key, sep, raw = item.partition("=")
     section, dot, name = key.strip().partition(".")
     if not sep or not dot or not section or not name:
-        raise ConfigError(f"--set {item!r}: expected section.key=value")
+        raise ConfigError(f"{source} {item!r}: expected section.key=value")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -200,8 +256,11 @@ def _parse_override(item: str) -> dict:
 
 
 def _merge(base: dict, new: dict, source: str) -> dict:
-    out = {k: dict(v) for k, v in base.items()}
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
     for section, values in new.items():
+        if section == "vehicles":
+            out["vehicles"] = values
+            continue
         if section not in out:
             raise ConfigError(f"{source}: unknown section [{section}] (known: {', '.join(out)})")
         if not isinstance(values, dict):
@@ -216,6 +275,9 @@ def _merge(base: dict, new: dict, source: str) -> dict:
 def _build(data: dict, source: str) -> Config:
     sections = {}
     for sec_field in dataclasses.fields(Config):
+        if sec_field.name == "vehicles":
+            sections["vehicles"] = _fleet_entries(data.get("vehicles", []), source)
+            continue
         cls = get_type_hints(Config)[sec_field.name]
         values = data.get(sec_field.name, {})
         kwargs = {}
@@ -231,7 +293,55 @@ def _build(data: dict, source: str) -> Config:
         sections[sec_field.name] = cls(**kwargs)
     cfg = Config(**sections)
     _cross_check(cfg)
+    _check_fleet(cfg, source)
     return cfg
+
+
+FLEET_KEYS = {"sysid": int, "body_name": str, "url": str, "set": dict}
+
+
+def _fleet_entries(items: Any, source: str) -> tuple[FleetEntry, ...]:
+    if not isinstance(items, list):
+        raise ConfigError(f"{source}: vehicles must be an array of tables ([[vehicles]])")
+    entries = []
+    for i, item in enumerate(items, 1):
+        if isinstance(item, FleetEntry):  # from Config.replace: already checked
+            entries.append(item)
+            continue
+        where = f"{source}: [[vehicles]] #{i}"
+        if not isinstance(item, dict):
+            raise ConfigError(f"{where}: expected a table")
+        for key, value in item.items():
+            if key not in FLEET_KEYS:
+                raise ConfigError(f"{where}: unknown key {key!r} (known: {', '.join(FLEET_KEYS)})")
+            if not isinstance(value, FLEET_KEYS[key]) or isinstance(value, bool):
+                raise ConfigError(f"{where} {key} = {value!r}: expected {FLEET_KEYS[key].__name__}")
+        for key in ("sysid", "body_name"):
+            if key not in item:
+                raise ConfigError(f"{where}: {key} missing")
+        for key in item.get("set", {}):
+            section, dot, name = key.partition(".")
+            if not dot or section in ("vehicles",) or (section, name) in (("vehicle", "sysid"),
+                                                                          ("mocap", "body_name"), ("link", "url")):
+                raise ConfigError(f"{where} set: {key!r}: expected section.key, not sysid, body_name or url "
+                                  "(those are keys of the entry itself)")
+        entries.append(FleetEntry(item["sysid"], item["body_name"], item.get("url", ""),
+                                  tuple(item.get("set", {}).items())))
+    return tuple(entries)
+
+
+def _check_fleet(cfg: Config, source: str = "") -> None:
+    """Distinct sysids and bodies; every vehicle's own config valid (so errors come before flight)."""
+    if not cfg.vehicles:
+        return
+    for attr in ("sysid", "body_name"):
+        seen: dict = {}
+        for i, entry in enumerate(cfg.vehicles, 1):
+            value = getattr(entry, attr)
+            if value in seen:
+                raise ConfigError(f"{source}: [[vehicles]] #{i}: {attr} = {value!r} is also vehicle #{seen[value]}'s")
+            seen[value] = i
+    cfg.fleet(source)
 
 
 def _check(value: Any, kind: Any, meta: dict, where: str) -> Any:

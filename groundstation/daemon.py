@@ -1,4 +1,5 @@
-"""The headless offboard daemon: take off, hold with admittance armed, land on a signal.
+"""The headless offboard daemon: take off, hold with admittance armed, land on a signal; one
+vehicle, or every vehicle of `[[vehicles]]` (`--vehicles N`) at once.
 
 SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disarm), and so does
 SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resume).
@@ -16,11 +17,8 @@ import time
 from dataclasses import dataclass
 
 from groundstation.config import Config
-from groundstation.flightlog import FlightLog
-from groundstation.link.factory import open_link
-from groundstation.mocap.factory import open_adapter
-from groundstation.runtime import FlightError, Runtime
-from groundstation.types import Mode
+from groundstation.fleet import Fleet, build
+from groundstation.runtime import FlightError
 
 
 @dataclass
@@ -38,13 +36,9 @@ def _print_event(t: float, text: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
-async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
+async def run(cfg: Config, opts: DaemonOptions) -> int:
     """Fly until the duration ends or a signal arrives; returns the process exit code."""
-    log = FlightLog(cfg.log.dir, opts.log_stem)
-    link = open_link(cfg, opts.link, opts.vehicle_url)  # signs with [link] signing_key_file, if set
-    if hasattr(link, "on_frame"):
-        link.on_frame = log.mavlink  # the raw MAVLink stream, both directions, into the flight's .tlog
-    rt = Runtime(cfg, link, open_adapter(cfg, opts.mocap), log, _print_event)
+    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, opts.log_stem, _print_event)
     stop = asyncio.Event()
     signals = {"count": 0}
     loop = asyncio.get_running_loop()
@@ -55,52 +49,55 @@ async def run(cfg: Config, opts: DaemonOptions, runtime_ready=None) -> int:
             _print_event(0, f"{signame}: landing (press Ctrl-C again to KILL)")
             stop.set()
         else:
-            asyncio.ensure_future(rt.kill())
+            asyncio.ensure_future(fleet.kill())
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, on_signal, sig.name)
-    loop.add_signal_handler(signal.SIGUSR1, lambda: asyncio.ensure_future(rt.resume()))
-    loop.add_signal_handler(signal.SIGUSR2, lambda: asyncio.ensure_future(rt.kill()))
-    status_task = asyncio.create_task(_status_printer(rt, opts.json_status))
+    loop.add_signal_handler(signal.SIGUSR1, lambda: asyncio.ensure_future(fleet.resume()))
+    loop.add_signal_handler(signal.SIGUSR2, lambda: asyncio.ensure_future(fleet.kill()))
+    status_task = asyncio.create_task(_status_printer(fleet, opts.json_status))
     code = 0
     try:
-        await rt.start()
+        await fleet.start()
         gc.freeze()  # what exists now lives for the whole flight: keep full collections off the tick
-        if runtime_ready is not None:
-            runtime_ready(rt)
         if opts.takeoff and not stop.is_set():
-            await rt.takeoff()
+            await fleet.takeoff()
         deadline = None if opts.duration_s is None else time.monotonic() + opts.duration_s
         while not stop.is_set():
             if deadline is not None and time.monotonic() >= deadline:
                 _print_event(0, f"duration {opts.duration_s:.0f} s over: landing")
                 break
-            if opts.takeoff and rt.loop.mode == Mode.LANDED:
-                break  # landed by itself (failsafe, kill, vehicle)
+            if opts.takeoff and fleet.all_landed:
+                break  # landed by themselves (failsafe, kill, vehicle)
             await asyncio.sleep(0.05)
-        if not await rt.land():
+        if not await fleet.land():
             code = 1
     except (TimeoutError, FlightError) as exc:
         _print_event(0, f"error: {exc}")
-        await rt.land(timeout_s=15.0)
+        await fleet.land(timeout_s=15.0)
         code = 1
     finally:
         status_task.cancel()
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
             loop.remove_signal_handler(sig)
-        await rt.close()
-    _print_event(0, f"flight log: {log.path}")
+        await fleet.close()
+    for path in fleet.log_paths:
+        _print_event(0, f"flight log: {path}")
     return code
 
 
-async def _status_printer(rt: Runtime, as_json: bool) -> None:
+async def _status_printer(fleet: Fleet, as_json: bool) -> None:
+    """Once a second, per vehicle: one JSON object (with `tick_latency_ms` over that second) or one line."""
     while True:
         await asyncio.sleep(1.0)
-        snap = rt.snapshot()
-        if as_json:
-            print(json.dumps(snap), flush=True)
-        else:
+        for rt in fleet.runtimes:
+            snap = rt.snapshot()
+            snap["tick_latency_ms"] = rt.latency.take()
+            if as_json:
+                print(json.dumps(snap), flush=True)
+                continue
             p, f = snap["position"], snap["f_hat_norm_n"]
-            print(f"{snap['mode']:<12} {snap['flight_mode']:<12} armed={int(snap['armed'])} "
+            who = f"v{snap['sysid']:<3} " if len(fleet) > 1 else ""
+            print(f"{who}{snap['mode']:<12} {snap['flight_mode']:<12} armed={int(snap['armed'])} "
                   f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) m  |f|={f:.2f} N "
                   f"(threshold {snap['threshold_n']:.2f})  mocap {snap['mocap_rate_hz']:.0f} Hz", flush=True)

@@ -37,6 +37,8 @@ class DemoOptions:
     mocap: str = "sim"  # which of the simulated vehicle's pose streams the ground station reads
     headless: bool = True  # False: the terminal UI when stdout is a terminal (`groundstation demo` without --headless)
     hand_port: int | None = None  # TUI: the simulated vehicle's hand port for the push keys (default: a free one)
+    vehicles: int = 1  # a simulated fleet: vehicle k has sysid k, body quad<k>, ports + k − 1
+    stagger_s: float = 2.0  # with a fleet: vehicle k feels the scenario's pushes (k − 1) · stagger_s later
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -64,8 +66,19 @@ def scenario_end_s(path: Path) -> float:
 @dataclass
 class DemoResult:
     code: int  # the daemon's exit code
-    out_dir: Path  # flight.csv, flight.events.txt, truth.csv
-    report: dict
+    out_dir: Path  # flight.csv, flight.events.txt, truth.csv (a fleet: flight-v<k>.*, truth_<k>.csv)
+    report: dict  # a fleet: {"vehicles": [{"sysid": k, **report of vehicle k}, ...]}
+
+
+VEHICLES_PER_SIM_PROCESS = 16  # a larger fleet is simulated by several processes (cores)
+
+
+def sim_fleet_commands(cmd: list[str], count: int, per_process: int = VEHICLES_PER_SIM_PROCESS) -> list[list[str]]:
+    """`sim-vehicle` command lines that together simulate vehicles 1..count."""
+    if count == 1:
+        return [cmd]
+    return [cmd + ["--count", str(min(per_process, count - first + 1)), "--first", str(first),
+                   "--fleet-size", str(count)] for first in range(1, count + 1, per_process)]
 
 
 def _sim_pose_server(opts: DemoOptions) -> list[str]:
@@ -87,6 +100,10 @@ def _demo_mocap(opts: DemoOptions) -> dict:
 
 async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     path = scenario_path(opts.scenario)
+    fleet = opts.vehicles > 1
+    if fleet and opts.mocap not in ("sim", "vehicle"):
+        raise ConfigError(f"--vehicles {opts.vehicles} with --mocap {opts.mocap}: a fleet demo flies on the sim or vehicle stream")
+    gs_cfg = cfg.replace("link", url=f"udpin:127.0.0.1:{opts.mavlink_port}").with_fleet(opts.vehicles)
     out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     truth = out / "truth.csv"
@@ -97,42 +114,56 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
         cmd += ["--config", opts.sim_config]
     if cfg.link.signing_key_file:  # the vehicle signs with the same key
         cmd += ["--signing-key", cfg.link.signing_key_file]
+    if fleet:
+        cmd += ["--stagger", str(opts.stagger_s)]
     cmd += _sim_pose_server(opts)
-    use_tui = not opts.headless and not opts.json_status and sys.stdout.isatty() and sys.stderr.isatty()
+    use_tui = (not fleet and not opts.headless and not opts.json_status and sys.stdout.isatty()
+               and sys.stderr.isatty())
     if use_tui:
         from groundstation.tui.simproc import free_udp_port
 
         hand = f"127.0.0.1:{opts.hand_port or free_udp_port()}"
         cmd += ["--hand", hand]
-    sim = await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE)
+    sims = []
     try:
-        ready = await asyncio.wait_for(sim.stdout.readline(), 20.0)
-        if not ready.startswith(b"sim-vehicle ready"):
-            raise ConfigError(f"simulated vehicle did not start: {ready.decode().strip()}")
-        print(ready.decode().strip(), file=sys.stderr, flush=True)
-        duration = opts.duration_s or scenario_end_s(path) + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S
-        cfg = cfg.replace("mocap", **_demo_mocap(opts))
-        dopts = daemon.DaemonOptions(vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}", link=opts.link,
+        for sim_cmd in sim_fleet_commands(cmd, opts.vehicles):
+            sims.append(await asyncio.create_subprocess_exec(*sim_cmd, stdout=asyncio.subprocess.PIPE))
+            ready = await asyncio.wait_for(sims[-1].stdout.readline(), 20.0)
+            if not ready.startswith(b"sim-vehicle ready"):
+                raise ConfigError(f"simulated vehicle did not start: {ready.decode().strip()}")
+            print(ready.decode().strip(), file=sys.stderr, flush=True)
+        duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
+                                       + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S)
+        cfg = gs_cfg.replace("mocap", **_demo_mocap(opts)).replace("log", dir=str(out))
+        dopts = daemon.DaemonOptions(vehicle_url=None, link=opts.link,
                                      duration_s=duration, json_status=opts.json_status, log_stem="flight")
-        cfg = cfg.replace("log", dir=str(out))
         if use_tui:  # the same ground station, with the operator's screen and keys
             from groundstation.tui import app as tui
 
             code = await tui.run(cfg, tui.TuiOptions(
-                vehicle_url=dopts.vehicle_url, link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
+                vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}", link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
                 log_stem="flight", subtitle=f"demo, scenario {path.stem}"))
         else:
             code = await daemon.run(cfg, dopts)
     finally:
-        if sim.returncode is None:
-            await asyncio.sleep(TRUTH_AFTER_LANDING_S)
-            sim.send_signal(signal.SIGINT)
+        await asyncio.sleep(TRUTH_AFTER_LANDING_S)
+        for sim in sims:
+            if sim.returncode is None:
+                sim.send_signal(signal.SIGINT)
+        for sim in sims:
             try:
                 await asyncio.wait_for(sim.wait(), 5.0)
             except asyncio.TimeoutError:
                 sim.kill()
-    result = report.evaluate(out / "flight.csv", truth, path, cfg)
-    print(report.summary(result), flush=True)
+    if fleet:
+        reports = [{"sysid": c.vehicle.sysid, **report.evaluate(out / f"flight-v{c.vehicle.sysid}.csv",
+                                                                 out / f"truth_{k}.csv", path, c)}
+                   for k, c in enumerate(cfg.fleet(), 1)]
+        result = {"vehicles": reports}
+        print(report.fleet_table(reports), flush=True)
+    else:
+        result = report.evaluate(out / "flight.csv", truth, path, cfg)
+        print(report.summary(result), flush=True)
     if opts.report_path:
         Path(opts.report_path).write_text(json.dumps(result, indent=2) + "\n")
         print(f"report: {opts.report_path}", file=sys.stderr)

@@ -27,11 +27,14 @@ CSV columns (units in the names; frames: world NED, body FRD):
   pose_age_s          age of the last fused pose
   armed               vehicle armed (0/1, from its heartbeat)
   flight_mode         PX4 flight mode
+  tick_latency_ms     mocap datagram on the socket (kernel receive time) to its setpoint sent; empty
+                      (NaN) for a tick the watchdog made without a new pose
 Rows are kept as numbers on the control path and formatted when flushed, at least once a second.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 from pathlib import Path
@@ -41,7 +44,7 @@ from groundstation.types import VehicleStatus
 
 COLUMNS = ("t_s,mode,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,xr_m,yr_m,zr_m,vxr_m_s,vyr_m_s,vzr_m_s,"
            "fx_n,fy_n,fz_n,f_norm_n,thrust_norm,p_rad_s,q_rad_s,r_rad_s,hover_thrust,nis,pose_age_s,"
-           "armed,flight_mode").split(",")
+           "armed,flight_mode,tick_latency_ms").split(",")
 FLUSH_S = 1.0
 
 
@@ -49,7 +52,7 @@ class FlightLog:
     def __init__(self, directory: str | Path, stem: str | None = None):
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
-        stem = stem or time.strftime("flight-%Y%m%d-%H%M%S")
+        stem = stem or self.default_stem()
         self.path = self.dir / f"{stem}.csv"
         self.events_path = self.dir / f"{stem}.events.txt"
         self.tlog_path = self.dir / f"{stem}.tlog"
@@ -62,11 +65,15 @@ class FlightLog:
         self._rows: list[tuple] = []
         self._last_flush = time.monotonic()
 
-    def record(self, s: LoopStatus, vehicle: VehicleStatus) -> None:
+    @staticmethod
+    def default_stem() -> str:
+        return time.strftime("flight-%Y%m%d-%H%M%S")
+
+    def record(self, s: LoopStatus, vehicle: VehicleStatus, tick_latency_s: float = math.nan) -> None:
         self._rows.append((s.t_s, s.mode.value, *s.position_ned_m, *s.velocity_ned_m_s,
                            *s.reference_ned_m, *s.reference_velocity_ned_m_s, *s.force_ned_n,
                            s.force_norm_n, s.thrust_norm, *s.rates_frd_rad_s, s.hover_thrust, s.nis,
-                           s.pose_age_s, int(vehicle.armed), vehicle.flight_mode))
+                           s.pose_age_s, int(vehicle.armed), vehicle.flight_mode, 1e3 * tick_latency_s))
         if s.t_s - self._last_flush >= FLUSH_S:
             self.flush()
 
@@ -118,5 +125,6 @@ def read(path: str | Path) -> dict[str, list]:
     out: dict[str, list] = {c: [] for c in COLUMNS}
     for row in rows:
         for c in COLUMNS:
-            out[c].append(row[c] if c in ("mode", "flight_mode") else float(row[c]))
+            value = row.get(c)  # a log written before a column existed lacks it
+            out[c].append(value if c in ("mode", "flight_mode") else float(value if value else "nan"))
     return out

@@ -192,3 +192,19 @@ def summary(r: dict) -> str:
         f"hover thrust identified in flight: {r['hover_thrust_identified']}",
     ]
     return "\n".join(lines)
+
+
+def fleet_table(reports: list[dict]) -> str:
+    """One line per vehicle of a fleet flight (each dict: `sysid` and that vehicle's report)."""
+    def f(v, fmt="{:.3f}"):
+        return "n/a" if v is None else fmt.format(v)
+
+    lines = ["| vehicle | take-off / landing | pushes | interaction intervals (s) | false switches | "
+             "delays (s) | felt M (kg) | felt D (N·s/m) | hover RMS (m) |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in reports:
+        lines.append(
+            f"| {r['sysid']} | {'ok' if r['takeoff_ok'] else 'FAILED'} / {'ok' if r['landed_ok'] else 'FAILED'} "
+            f"| {len(r['pushes_s'])} | {', '.join(f'{a:.1f}–{b:.1f}' for a, b in r['interaction_intervals']) or '–'} "
+            f"| {r['false_switches']} | {', '.join(f(d, '{:.2f}') for d in r['detect_delay_s']) or '–'} "
+            f"| {f(r['apparent_mass_kg'])} | {f(r['apparent_damping_ns_per_m'])} | {f(r['hover_rms_m'], '{:.4f}')} |")
+    return "\n".join(lines) + "\n"

@@ -28,6 +28,28 @@ class FlightError(RuntimeError):
     """The flight sequence could not go on (no OFFBOARD, arming refused, ...)."""
 
 
+class LatencyWindow:
+    """Tick latencies (mocap datagram received → setpoint sent, s) since the last `take()`."""
+
+    def __init__(self, capacity: int = 4096):
+        self._values = np.empty(capacity)
+        self._n = 0
+
+    def add(self, latency_s: float) -> None:
+        if self._n < len(self._values):
+            self._values[self._n] = latency_s
+            self._n += 1
+
+    def take(self) -> dict:
+        """{"n", "p50_ms", "p99_ms", "max_ms"} of the window, which then starts again."""
+        values, self._n = self._values[:self._n], 0
+        if not len(values):
+            return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+        p50, p99 = np.percentile(values, (50, 99)) * 1e3
+        return {"n": int(len(values)), "p50_ms": round(float(p50), 3), "p99_ms": round(float(p99), 3),
+                "max_ms": round(float(values.max()) * 1e3, 3)}
+
+
 class Runtime:
     def __init__(self, cfg: Config, link: VehicleLink, mocap: MocapAdapter,
                  log: FlightLog | None = None, on_event: Callable[[float, str], None] | None = None):
@@ -47,6 +69,7 @@ class Runtime:
         self._disarm_task: asyncio.Task | None = None
         self._was_flying = False
         self.ticks = 0
+        self.latency = LatencyWindow()
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def start(self) -> None:
@@ -158,10 +181,14 @@ class Runtime:
         cmd = self.loop.step(pose, now, self.link.status)
         if cmd is not None:
             self.link.send(cmd)
+        latency_s = math.nan
+        if pose is not None:
+            latency_s = time.monotonic() - pose.received_s
+            self.latency.add(latency_s)
         self._last_tick_s = now
         self.ticks += 1
         if self.log is not None:
-            self.log.record(self.loop.status(now), self.link.status)
+            self.log.record(self.loop.status(now), self.link.status, latency_s)
         self._supervise(now)
         self._drain_events()
 
@@ -225,6 +252,7 @@ class Runtime:
             return [round(float(x), 4) for x in a]
 
         return {
+            "sysid": self.cfg.vehicle.sysid, "body": self.cfg.mocap.body_name,
             "t": round(now, 3), "mode": s.mode.value, "armed": v.armed, "flight_mode": v.flight_mode,
             "landed_state": v.landed_state.name.lower(), "position": vec(s.position_ned_m),
             "velocity": vec(s.velocity_ned_m_s), "reference": vec(s.reference_ned_m),
@@ -235,5 +263,5 @@ class Runtime:
             "heartbeat_age_s": round(now - v.heartbeat_t_s, 3) if v.connected else None,
             "estimator_healthy": s.estimator_healthy, "nis": round(s.nis, 3),
             "failsafe_reason": s.failsafe_reason, "poses_rejected": dict(self.loop.gate.rejected),
-            "link": dict(v.counters), "mocap": self.mocap.stats.as_dict(),
+            "link": dict(v.counters), "mocap": self.mocap.stats.as_dict(), "ticks": self.ticks,
         }

@@ -20,6 +20,26 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def free_udp_port_block(count: int) -> int:
+    """A first port such that `count` consecutive loopback UDP ports from it are free."""
+    import random
+
+    for _ in range(100):
+        base = random.randrange(20000, 60000 - count)
+        socks = []
+        try:
+            for port in range(base, base + count):
+                socks.append(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+                socks[-1].bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no {count} consecutive free UDP ports")
+
+
 class Procs:
     def __init__(self, tmp: Path):
         self.tmp = tmp

@@ -11,7 +11,7 @@ import asyncio
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import AsyncIterator, Protocol
+from typing import AsyncIterator, Protocol, Sequence
 
 from groundstation.types import Pose
 
@@ -62,6 +62,14 @@ def split_address(address: str, default_host: str, default_port: int | None = No
     return host or default_host, int(port)
 
 
+def body_names(bodies: str | Sequence[str]) -> tuple[str, ...]:
+    """The rigid bodies an adapter follows: one name, or several (a fleet, demultiplexed later)."""
+    names = (bodies,) if isinstance(bodies, str) else tuple(bodies)
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f"body names must be distinct and at least one: {names!r}")
+    return names
+
+
 class MocapAdapter(Protocol):
     stats: MocapStats
 
@@ -74,10 +82,10 @@ class MocapAdapter(Protocol):
 
 class PoseQueue:
     """Newest-wins hand-off from a socket callback to the consumer: a late consumer gets the latest
-    pose, never a backlog of stale ones."""
+    poses, never a backlog of stale ones (`bodies` × 4 deep when one adapter serves several bodies)."""
 
-    def __init__(self, maxlen: int = 4):
-        self._queue: asyncio.Queue[Pose] = asyncio.Queue(maxlen)
+    def __init__(self, bodies: int = 1):
+        self._queue: asyncio.Queue[Pose] = asyncio.Queue(4 * bodies)
 
     def put(self, pose: Pose) -> None:
         if self._queue.full():

@@ -52,7 +52,7 @@ class FrameTracker:
         self.stats = stats
         self.modulo = modulo
         self._last: int | None = None
-        self._tracked = True
+        self._tracked: dict[str, bool] = {}
 
     def frame(self, number: int) -> bool:
         """Account for frame `number`; False if it is old or repeated (drop it)."""
@@ -66,7 +66,8 @@ class FrameTracker:
         self._last = number
         return True
 
-    def tracking(self, tracked: bool) -> None:
-        if self._tracked and not tracked:
+    def tracking(self, tracked: bool, body: str = "") -> None:
+        """Whether `body` was tracked in this frame; its going from tracked to not is one event."""
+        if self._tracked.get(body, True) and not tracked:
             self.stats.tracking_lost += 1
-        self._tracked = tracked
+        self._tracked[body] = tracked

@@ -20,12 +20,13 @@ import asyncio
 import math
 import threading
 import time
+from typing import Sequence
 
 import numpy as np
 
 from groundstation import frames
 from groundstation.config import ConfigError
-from groundstation.mocap.base import MocapStats, PoseQueue
+from groundstation.mocap.base import MocapStats, PoseQueue, body_names
 from groundstation.mocap.clock import FrameTracker
 from groundstation.types import Pose
 
@@ -65,13 +66,13 @@ def to_ned(position_m, quat_wxyz, up_axis: str = "z") -> tuple[np.ndarray, np.nd
 class LibMotionCaptureMocap:
     forwards_as_vision = True
 
-    def __init__(self, address: str, body_name: str, up_axis: str = "auto"):
+    def __init__(self, address: str, bodies: str | Sequence[str], up_axis: str = "auto"):
         self.kind, self.backend_cfg = parse_address(address)
-        self.body_name = body_name
+        self.body_names = body_names(bodies)
         self.up_axis = "z" if up_axis == "auto" else up_axis
         self.stats = MocapStats()
         self._frames = FrameTracker(self.stats)
-        self._queue = PoseQueue()
+        self._queue = PoseQueue(len(self.body_names))
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = threading.Event()
         self._connected = threading.Event()
@@ -109,9 +110,12 @@ class LibMotionCaptureMocap:
             try:
                 mc.waitForNextFrame()
                 arrival = time.monotonic()
-                body = mc.rigidBodies.get(self.body_name)
-                sample = None if body is None else (np.array(body.position, float),
-                                                    (body.rotation.w, body.rotation.x, body.rotation.y, body.rotation.z))
+                found = mc.rigidBodies
+                samples = []
+                for name in self.body_names:
+                    body = found.get(name)
+                    samples.append(None if body is None else (np.array(body.position, float), (
+                        body.rotation.w, body.rotation.x, body.rotation.y, body.rotation.z)))
             except Exception as exc:  # noqa: BLE001 - a lost connection ends the stream; the runtime's timeout acts
                 self.error = exc
                 return
@@ -119,17 +123,18 @@ class LibMotionCaptureMocap:
             loop = self._loop
             if loop is None or loop.is_closed():
                 return
-            loop.call_soon_threadsafe(self._on_frame, number, sample, arrival)
+            loop.call_soon_threadsafe(self._on_frame, number, samples, arrival)
 
-    def _on_frame(self, number: int, sample, arrival_s: float) -> None:
+    def _on_frame(self, number: int, samples: list, arrival_s: float) -> None:
         self._frames.frame(number)
-        tracked = sample is not None and all(math.isfinite(v) for v in (*sample[0], *sample[1]))
-        self._frames.tracking(tracked)
-        if not tracked:
-            return
-        p, q = to_ned(sample[0], sample[1], self.up_axis)
-        self.stats.record(arrival_s, None)
-        self._queue.put(Pose(arrival_s, p, q, self.body_name, arrival_s))
+        for name, sample in zip(self.body_names, samples):
+            tracked = sample is not None and all(math.isfinite(v) for v in (*sample[0], *sample[1]))
+            self._frames.tracking(tracked, name)
+            if not tracked:
+                continue
+            p, q = to_ned(sample[0], sample[1], self.up_axis)
+            self.stats.record(arrival_s, None)
+            self._queue.put(Pose(arrival_s, p, q, name, arrival_s))
 
     def __aiter__(self):
         return self

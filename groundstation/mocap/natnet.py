@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import struct
 import time
+from typing import Sequence
 
 import numpy as np
 from natnet import NatNetClient
@@ -29,7 +30,7 @@ from natnet.packet_buffer import PacketBuffer
 
 from groundstation import frames
 from groundstation.config import ConfigError
-from groundstation.mocap.base import MocapStats, PoseQueue, split_address
+from groundstation.mocap.base import MocapStats, PoseQueue, body_names, split_address
 from groundstation.mocap.clock import FrameTracker, RemoteClock
 from groundstation.types import Pose
 
@@ -70,17 +71,17 @@ class NatNetMocap:
 
     forwards_as_vision = True
 
-    def __init__(self, address: str, body_name: str, up_axis: str = "auto", local_address: str = "0.0.0.0",
-                 multicast_group: str = ""):
+    def __init__(self, address: str, bodies: str | Sequence[str], up_axis: str = "auto",
+                 local_address: str = "0.0.0.0", multicast_group: str = ""):
         self.host, self.command_port = split_address(address, "127.0.0.1", DEFAULT_COMMAND_PORT)
-        self.body_name = body_name
+        self.body_names = body_names(bodies)
         self.up_axis = "y" if up_axis == "auto" else up_axis
         self.multicast_group = multicast_group
         self.stats = MocapStats()
         self._frames = FrameTracker(self.stats)
         self._ticks = _TickClock()
         self.clock = RemoteClock(min_latency_s=0.0)
-        self._queue = PoseQueue()
+        self._queue = PoseQueue(len(self.body_names))
         self._loop: asyncio.AbstractEventLoop | None = None
         self._ids: dict[str, int] = {}
         self._have_models = asyncio.Event()
@@ -104,7 +105,7 @@ class NatNetMocap:
             raise TimeoutError(f"no NatNet server answered at {self.host}:{self.command_port}") from None
         self.client.run_async()
         deadline = time.monotonic() + MODELDEF_TIMEOUT_S
-        while self.body_name not in self._ids:
+        while missing := [name for name in self.body_names if name not in self._ids]:
             self._request_models()
             try:
                 await asyncio.wait_for(self._have_models.wait(), MODELDEF_RETRY_S)
@@ -113,7 +114,7 @@ class NatNetMocap:
             self._have_models.clear()
             if time.monotonic() > deadline:
                 self.close()
-                raise ConfigError(f"[mocap] body_name = {self.body_name!r}: the NatNet server at {self.host}:"
+                raise ConfigError(f"[mocap] body_name = {missing[0]!r}: the NatNet server at {self.host}:"
                                   f"{self.command_port} has no rigid body of that name "
                                   f"(it has: {', '.join(sorted(self._ids)) or 'none'})")
 
@@ -166,23 +167,16 @@ class NatNetMocap:
             self._request_models()
         if not self._frames.frame(frame.prefix.frame_number):
             return
-        wanted = self._ids.get(self.body_name)
-        if wanted is None:  # frames from before the model definitions arrived (or a renamed body)
+        wanted = {self._ids[name]: name for name in self.body_names if name in self._ids}
+        if len(wanted) < len(self.body_names):  # frames from before the model definitions arrived (or a renamed body)
             self._request_models()
             return
-        body = None
+        found = {}
         for rb in frame.rigid_bodies:
-            if rb.id_num == wanted:
-                body = rb
+            if rb.id_num in wanted:
+                found[wanted[rb.id_num]] = rb
             else:
                 self.stats.other_bodies += 1
-        if body is None:
-            self._frames.tracking(False)
-            return
-        tracked = body.tracking_valid is not False
-        self._frames.tracking(tracked)
-        if not tracked:
-            return
         t_capture, latency = arrival_s, None
         if suffix.stamp_camera_mid_exposure is not None:
             self._ticks.update(suffix.timestamp, suffix.stamp_camera_mid_exposure)
@@ -193,9 +187,15 @@ class NatNetMocap:
                 # taken as 0), so a late wake-up of the receive thread does not shift the capture time
                 t_capture = self.clock.to_local(transmit_s, arrival_s) - max(transmit_s - mid_s, 0.0)
                 latency = arrival_s - t_capture
-        p, q = to_ned(body.pos, body.rot, self.up_axis)
-        self.stats.record(arrival_s, latency)
-        self._queue.put(Pose(t_capture, p, q, self.body_name, arrival_s))
+        for name in self.body_names:
+            body = found.get(name)
+            tracked = body is not None and body.tracking_valid is not False
+            self._frames.tracking(tracked, name)
+            if not tracked:
+                continue
+            p, q = to_ned(body.pos, body.rot, self.up_axis)
+            self.stats.record(arrival_s, latency)
+            self._queue.put(Pose(t_capture, p, q, name, arrival_s))
 
     def __aiter__(self):
         return self

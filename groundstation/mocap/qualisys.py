@@ -16,13 +16,14 @@ import math
 import struct
 import time
 import xml.etree.ElementTree as ET
+from typing import Sequence
 
 import numpy as np
 import qtm_rt
 
 from groundstation import frames
 from groundstation.config import ConfigError
-from groundstation.mocap.base import MocapStats, PoseQueue, split_address
+from groundstation.mocap.base import MocapStats, PoseQueue, body_names as wanted_bodies, split_address
 from groundstation.mocap.clock import FrameTracker, RemoteClock
 from groundstation.types import Pose
 
@@ -50,16 +51,16 @@ class QualisysMocap:
 
     forwards_as_vision = True
 
-    def __init__(self, address: str, body_name: str, latency_s: float = 0.0, up_axis: str = "z"):
+    def __init__(self, address: str, bodies: str | Sequence[str], latency_s: float = 0.0, up_axis: str = "z"):
         self.host, self.port = split_address(address, "127.0.0.1", DEFAULT_PORT)
-        self.body_name = body_name
+        self.body_names = wanted_bodies(bodies)
         self.up_axis = "z" if up_axis == "auto" else up_axis
         self.stats = MocapStats()
         self.clock = RemoteClock(min_latency_s=latency_s)
         self._frames = FrameTracker(self.stats)
-        self._queue = PoseQueue()
+        self._queue = PoseQueue(len(self.body_names))
         self._conn: qtm_rt.QRTConnection | None = None
-        self._index: int | None = None
+        self._indices: list[tuple[int, str]] = []  # (position in every frame, name) of each body followed
         self.disconnected = asyncio.Event()
 
     async def start(self) -> None:
@@ -73,11 +74,12 @@ class QualisysMocap:
             raise TimeoutError(f"no QTM RT server at {self.host}:{self.port} (protocol {RT_VERSION})")
         self._conn = conn
         names = body_names(await conn.get_parameters(["6d"]))
-        if self.body_name not in names:
+        missing = [name for name in self.body_names if name not in names]
+        if missing:
             conn.disconnect()
-            raise ConfigError(f"[mocap] body_name = {self.body_name!r}: QTM at {self.host}:{self.port} has no 6DOF body "
+            raise ConfigError(f"[mocap] body_name = {missing[0]!r}: QTM at {self.host}:{self.port} has no 6DOF body "
                               f"of that name (it has: {', '.join(names) or 'none'})")
-        self._index = names.index(self.body_name)
+        self._indices = [(names.index(name), name) for name in self.body_names]
         await conn.stream_frames(frames="allframes", components=["6d"], on_packet=self._on_packet)
 
     def close(self) -> None:
@@ -92,22 +94,23 @@ class QualisysMocap:
         try:
             got = packet.get_6d()
             _, bodies = got
-            position, rotation = bodies[self._index]
+            samples = [(bodies[index], name) for index, name in self._indices]
         except (TypeError, IndexError, struct.error):  # no 6D component (None), too few bodies, short packet
             self.stats.bad_packets += 1
             return
         if not self._frames.frame(packet.framenumber):
             return
-        self.stats.other_bodies += len(bodies) - 1
-        values = (*position, *rotation.matrix)
-        tracked = all(math.isfinite(v) for v in values)
-        self._frames.tracking(tracked)
-        if not tracked:
-            return
-        p, q = to_ned(position, rotation.matrix, self.up_axis)
+        self.stats.other_bodies += len(bodies) - len(samples)
         t_capture = self.clock.to_local(packet.timestamp * 1e-6, now)
-        self.stats.record(now, now - t_capture)
-        self._queue.put(Pose(t_capture, p, q, self.body_name, now))
+        for (position, rotation), name in samples:
+            values = (*position, *rotation.matrix)
+            tracked = all(math.isfinite(v) for v in values)
+            self._frames.tracking(tracked, name)
+            if not tracked:
+                continue
+            p, q = to_ned(position, rotation.matrix, self.up_axis)
+            self.stats.record(now, now - t_capture)
+            self._queue.put(Pose(t_capture, p, q, name, now))
 
     def __aiter__(self):
         return self

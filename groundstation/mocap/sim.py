@@ -8,16 +8,25 @@ from __future__ import annotations
 
 import asyncio
 import math
+import socket
 import struct
+import sys
 import time
+from typing import Sequence
 
 import numpy as np
 
-from groundstation.mocap.base import MocapStats, PoseQueue, split_address
+from groundstation.mocap.base import MocapStats, PoseQueue, body_names, split_address
 from groundstation.types import Pose
 
 HEADER = struct.Struct("<4sBBHIId3d4d")
 MAGIC, VERSION = b"GSMC", 1
+# Linux's SO_TIMESTAMPNS (Python's socket module does not export it); elsewhere: arrival = wake-up time
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux") else None)
+TIMESPEC = struct.Struct("@qq")  # struct timespec of SO_TIMESTAMPNS: seconds, nanoseconds (UNIX time)
+ANCILLARY_BYTES = socket.CMSG_SPACE(TIMESPEC.size)
+MAX_DATAGRAMS_PER_WAKEUP = 256  # a fleet's frame is one datagram per body
+RCVBUF_BYTES = 1 << 20
 
 
 def parse(datagram: bytes) -> tuple[str, int, float, bool, np.ndarray, np.ndarray]:
@@ -35,42 +44,83 @@ def parse(datagram: bytes) -> tuple[str, int, float, bool, np.ndarray, np.ndarra
     return name, seq, t, bool(flags & 1), np.array(vals[:3]), np.array(vals[3:])
 
 
-class SimMocap(asyncio.DatagramProtocol):
-    def __init__(self, address: str, body_name: str):
+class SimMocap:
+    """Listens on `address` for the bodies named (one, or a fleet's: see mocap.demux).
+
+    Each datagram's arrival is the kernel's receive timestamp (SO_TIMESTAMPNS), so the time a
+    frame waits in the socket while the loop is busy counts as latency, as it should.
+    """
+
+    forwards_as_vision = True
+
+    def __init__(self, address: str, bodies: str | Sequence[str]):
         self.bind = split_address(address, "0.0.0.0")
-        self.body_name = body_name
+        self.body_names = body_names(bodies)
+        self._wanted = frozenset(self.body_names)
         self.stats = MocapStats()
-        self._queue = PoseQueue()
-        self._transport = None
-        self._last_seq: int | None = None
+        self._queue = PoseQueue(len(self.body_names))
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._last_seq: dict[str, int] = {}
 
     async def start(self) -> None:
-        loop = asyncio.get_running_loop()
-        self._transport, _ = await loop.create_datagram_endpoint(lambda: self, local_addr=self.bind)
+        self._loop = asyncio.get_running_loop()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            if SO_TIMESTAMPNS is not None:
+                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            sock.bind(self.bind)
+        except OSError:
+            sock.close()
+            raise
+        sock.setblocking(False)
+        self._sock = sock
+        self._loop.add_reader(sock.fileno(), self._on_readable)
 
     def close(self) -> None:
-        if self._transport is not None:
-            self._transport.close()
+        if self._sock is not None:
+            self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
+            self._sock = None
 
-    def datagram_received(self, data: bytes, addr) -> None:
-        now = time.monotonic()
+    def _on_readable(self) -> None:
+        for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
+            try:
+                data, ancdata, _, _ = self._sock.recvmsg(2048, ANCILLARY_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.stats.bad_packets += 1
+                return
+            mono, unix = time.monotonic(), time.time()
+            arrival = mono
+            for level, kind, value in ancdata:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= TIMESPEC.size:
+                    sec, nsec = TIMESPEC.unpack_from(value)
+                    arrival = mono - max(unix - (sec + 1e-9 * nsec), 0.0)
+            self.datagram_received(data, arrival, unix - (mono - arrival))
+
+    def datagram_received(self, data: bytes, arrival_s: float, arrival_unix_s: float) -> None:
+        """One datagram that arrived at `arrival_s` (monotonic) = `arrival_unix_s` (UNIX time)."""
         try:
             name, seq, t_unix, valid, pos, q = parse(data)
         except (ValueError, UnicodeDecodeError, struct.error):
             self.stats.bad_packets += 1
             return
-        if name != self.body_name:
+        if name not in self._wanted:
             self.stats.other_bodies += 1
             return
         if not valid:
             self.stats.tracking_lost += 1
             return
-        if self._last_seq is not None and seq > self._last_seq + 1:
-            self.stats.dropped += seq - self._last_seq - 1
-        self._last_seq = seq
-        latency = time.time() - t_unix
-        self.stats.record(now, latency)
-        self._queue.put(Pose(now - latency, pos, q, name, now))
+        last = self._last_seq.get(name)
+        if last is not None and seq > last + 1:
+            self.stats.dropped += seq - last - 1
+        self._last_seq[name] = seq
+        latency = arrival_unix_s - t_unix
+        self.stats.record(arrival_s, latency)
+        self._queue.put(Pose(arrival_s - latency, pos, q, name, arrival_s))
 
     def __aiter__(self):
         return self

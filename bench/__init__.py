@@ -1,0 +1,1 @@
+"""Benchmarks: estimator step, tick latency inside the daemon, vehicles per ground-station process."""

@@ -1,0 +1,163 @@
+"""One measured flight: N simulated vehicles flown by one real `groundstation daemon` over UDP.
+
+The simulators run as their own processes (`sim-vehicle --count`, up to 16 vehicles each); the
+ground station is the real daemon, as a user starts it, with `--vehicles N`. Once every vehicle
+hovers, a window of `window_s` is measured:
+- tick latency per tick, from the flight logs' `tick_latency_ms` (the mocap datagram's kernel
+  receive time to its SET_ATTITUDE_TARGET leaving the socket, timed inside the daemon);
+- control rate per vehicle: setpoints per second (flight-log rows in the window);
+- CPU share of the daemon process (and of the simulators) from /proc/PID/stat over the window.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import selectors
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from groundstation import flightlog
+
+VEHICLES_PER_SIM = 16
+READY_TIMEOUT_S = 30.0
+HOVER_TIMEOUT_S = 60.0
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def _free_port_block(count: int) -> int:
+    """A first port such that `count` consecutive UDP ports from it are free on 127.0.0.1."""
+    for _ in range(200):
+        base = random.randrange(20000, 60000 - count)
+        socks = []
+        try:
+            for port in range(base, base + count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no block of {count} free UDP ports")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far, s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def _start_sims(n: int, mav_port: int, mocap_port: int, rate_hz: float, out: Path) -> list[subprocess.Popen]:
+    base = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{mav_port}",
+            "--mocap", f"127.0.0.1:{mocap_port}", "--mocap-rate", str(rate_hz)]
+    sims = []
+    for first in range(1, n + 1, VEHICLES_PER_SIM):
+        cmd = list(base)
+        if n > 1:
+            cmd += ["--count", str(min(VEHICLES_PER_SIM, n - first + 1)), "--first", str(first), "--fleet-size", str(n)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(out / f"sim{first}.err", "w"), text=True)
+        sims.append(proc)
+        line = _readline(proc, READY_TIMEOUT_S)
+        if not line.startswith("sim-vehicle ready"):
+            raise RuntimeError(f"sim-vehicle did not start: {line!r}")
+    return sims
+
+
+def _readline(proc: subprocess.Popen, timeout_s: float) -> str:
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    if not sel.select(timeout_s):
+        return ""
+    return proc.stdout.readline().strip()
+
+
+def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
+    """Fly n vehicles at the mocap rate; the window's figures (see the module docstring)."""
+    out = Path(tempfile.mkdtemp(prefix=f"bench-{n}v-{int(mocap_rate_hz)}hz-"))
+    mav_port, mocap_port = _free_port_block(n), _free_port_block(1)
+    sims, daemon = [], None
+    try:
+        sims = _start_sims(n, mav_port, mocap_port, mocap_rate_hz, out)
+        daemon = subprocess.Popen(
+            [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(n), "--json",
+             "--mocap", f"sim:127.0.0.1:{mocap_port}", "--set", f"link.url=udpin:127.0.0.1:{mav_port}",
+             "--set", f"log.dir={out}"],
+            stdout=subprocess.PIPE, stderr=open(out / "daemon.err", "w"), text=True)
+        _wait_hovering(daemon, n, out)
+        t0, cpu0 = time.monotonic(), cpu_seconds(daemon.pid)
+        sim_cpu0 = [cpu_seconds(p.pid) for p in sims]
+        while time.monotonic() < t0 + window_s:
+            _readline(daemon, 0.5)  # keep its stdout drained
+        t1, cpu1 = time.monotonic(), cpu_seconds(daemon.pid)
+        sim_cpu = sum(cpu_seconds(p.pid) - c for p, c in zip(sims, sim_cpu0)) / (t1 - t0)
+        daemon.send_signal(signal.SIGUSR2)  # the measurement is over: stop the motors where they are
+        time.sleep(0.5)
+        daemon.send_signal(signal.SIGINT)
+        daemon.wait(30)
+        return _figures(out, n, mocap_rate_hz, t0, t1, (cpu1 - cpu0) / (t1 - t0), sim_cpu, len(sims))
+    finally:
+        _stop([daemon] if daemon else [], sims)
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def _stop(daemons: list[subprocess.Popen], sims: list[subprocess.Popen]) -> None:
+    for proc in daemons + sims:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in daemons + sims:
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def _wait_hovering(daemon: subprocess.Popen, n: int, out: Path) -> None:
+    """Until every vehicle reports mode `position` (took off, calibrated, holding)."""
+    modes: dict[int, str] = {}
+    deadline = time.monotonic() + HOVER_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if daemon.poll() is not None:
+            raise RuntimeError(f"the daemon exited ({daemon.returncode}): {(out / 'daemon.err').read_text()[-800:]}")
+        line = _readline(daemon, 1.0)
+        if not line.startswith("{"):
+            continue
+        snap = json.loads(line)
+        modes[snap["sysid"]] = snap["mode"]
+        if len(modes) == n and all(m == "position" for m in modes.values()):
+            return
+    raise RuntimeError(f"not all {n} vehicles hovering after {HOVER_TIMEOUT_S:.0f} s: {modes}")
+
+
+def _figures(out: Path, n: int, rate_hz: float, t0: float, t1: float, cpu: float, sim_cpu: float,
+             sim_processes: int) -> dict:
+    latencies, rates, modes = [], [], set()
+    for csv in sorted(out.glob("*.csv")):
+        log = flightlog.read(csv)
+        t = np.array(log["t_s"])
+        inside = (t >= t0) & (t <= t1)
+        lat = np.array(log["tick_latency_ms"])[inside]
+        latencies.append(lat[np.isfinite(lat)])
+        rates.append(inside.sum() / (t1 - t0))
+        modes |= {m for m, i in zip(log["mode"], inside) if i}
+    if len(rates) != n:
+        raise RuntimeError(f"{len(rates)} flight logs for {n} vehicles in {out}")
+    lat = np.concatenate(latencies)
+    p50, p99 = np.percentile(lat, (50, 99))
+    return {"vehicles": n, "mocap_rate_hz": rate_hz, "window_s": round(t1 - t0, 2),
+            "rate_hz_min": round(float(min(rates)), 1), "rate_hz_mean": round(float(np.mean(rates)), 1),
+            "tick_p50_ms": round(float(p50), 3), "tick_p99_ms": round(float(p99), 3),
+            "tick_max_ms": round(float(lat.max()), 3), "ticks": int(lat.size),
+            "cpu_percent": round(100 * cpu, 1), "sim_cpu_percent": round(100 * sim_cpu, 1),
+            "sim_processes": sim_processes, "modes": sorted(modes)}

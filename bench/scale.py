@@ -1,0 +1,50 @@
+"""N vehicles at 100 Hz mocap from one ground-station process: rate, p99 latency and CPU per N.
+
+Run: python -m bench.scale [--window S] [--vehicles 1,4,16,32,64]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from bench.fleet_flight import fly
+
+FLEET_SIZES = (1, 4, 16, 32, 64)
+RATE_HZ = 100.0
+HOLDS_RATE_FRACTION = 0.98  # "holds 100 Hz": every vehicle gets at least 98 setpoints a second
+HOLDS_P99_MS = 5.0
+
+
+def run(window_s: float = 10.0, sizes=FLEET_SIZES) -> list[dict]:
+    return [fly(n, RATE_HZ, window_s) for n in sizes]
+
+
+def holds(row: dict) -> bool:
+    return row["rate_hz_min"] >= HOLDS_RATE_FRACTION * RATE_HZ and row["tick_p99_ms"] < HOLDS_P99_MS
+
+
+def max_vehicles(rows: list[dict]) -> int:
+    """The largest N measured that holds 100 Hz per vehicle with p99 < 5 ms (0 if none)."""
+    return max((r["vehicles"] for r in rows if holds(r)), default=0)
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["  N | rate Hz min / mean | p50 ms | p99 ms | max ms | daemon CPU % | sim CPU % (procs) | holds",
+             "----|--------------------|--------|--------|--------|--------------|-------------------|------"]
+    lines += [f" {r['vehicles']:2d} | {r['rate_hz_min']:7.1f} / {r['rate_hz_mean']:6.1f}   | {r['tick_p50_ms']:6.3f} "
+              f"| {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:12.1f} "
+              f"| {r['sim_cpu_percent']:8.1f} ({r['sim_processes']})     | {'yes' if holds(r) else 'no'}" for r in rows]
+    lines.append(f"largest N holding {RATE_HZ:.0f} Hz with p99 < {HOLDS_P99_MS:g} ms: {max_vehicles(rows)}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench.scale", description=__doc__)
+    parser.add_argument("--window", type=float, default=10.0, metavar="S", help="measured hover per N")
+    parser.add_argument("--vehicles", default=",".join(map(str, FLEET_SIZES)), metavar="N,N,...")
+    args = parser.parse_args(argv)
+    print(table(run(args.window, [int(v) for v in args.vehicles.split(",")])))
+
+
+if __name__ == "__main__":
+    main()

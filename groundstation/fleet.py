@@ -1,0 +1,94 @@
+"""Several vehicles from one ground station: one `Runtime` per vehicle on one event loop.
+
+Each vehicle has its own link, estimator, controller, admittance, switching and failsafes (its own
+`Config` from `Config.fleet()`); the mocap stream is shared and demultiplexed by body name
+(`mocap.demux`). The fleet starts, takes off, lands, resumes and kills them together; a vehicle that
+fails does not stop the others from landing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Callable
+
+from groundstation.config import Config, ConfigError
+from groundstation.flightlog import FlightLog
+from groundstation.link.factory import open_link
+from groundstation.mocap.factory import open_fleet_adapters
+from groundstation.runtime import Runtime
+from groundstation.types import Mode
+
+EventSink = Callable[[float, str], None]
+
+
+def build(cfg: Config, link_kind: str = "mavlink", vehicle_url: str | None = None, mocap: str | None = None,
+          log_stem: str | None = None, on_event: EventSink | None = None, log: bool = True) -> "Fleet":
+    """The runtimes of every vehicle the config lists (one without [[vehicles]]), not started."""
+    cfgs = cfg.fleet()
+    if vehicle_url is not None and len(cfgs) > 1:
+        raise ConfigError(f"--vehicle {vehicle_url!r} names one vehicle's link; a fleet's links come from [[vehicles]] url")
+    urls = [c.link.url for c in cfgs]
+    shared = sorted({u for u in urls if urls.count(u) > 1})
+    if shared:
+        raise ConfigError(f"[[vehicles]] url {shared[0]!r} is given to several vehicles: give each its own link "
+                          "(a link shared by several vehicles is not supported yet)")
+    adapters = open_fleet_adapters(cfgs, mocap)
+    stem = log_stem or FlightLog.default_stem()
+    runtimes = []
+    for c, adapter in zip(cfgs, adapters):
+        sink = on_event
+        if on_event is not None and len(cfgs) > 1:
+            sink = (lambda sysid: lambda t, text: on_event(t, f"v{sysid}: {text}"))(c.vehicle.sysid)
+        flight_log = None
+        if log:
+            flight_log = FlightLog(c.log.dir, stem if len(cfgs) == 1 else f"{stem}-v{c.vehicle.sysid}")
+        link = open_link(c, link_kind, vehicle_url)  # signs with [link] signing_key_file, if set
+        if flight_log is not None and hasattr(link, "on_frame"):
+            link.on_frame = flight_log.mavlink  # the raw MAVLink stream, both directions, into the flight's .tlog
+        runtimes.append(Runtime(c, link, adapter, flight_log, sink))
+    return Fleet(runtimes)
+
+
+class Fleet:
+    def __init__(self, runtimes: list[Runtime]):
+        self.runtimes = runtimes
+
+    def __len__(self) -> int:
+        return len(self.runtimes)
+
+    async def start(self) -> None:
+        await _all(rt.start() for rt in self.runtimes)
+
+    async def takeoff(self) -> None:
+        await _all(rt.takeoff() for rt in self.runtimes)
+
+    async def land(self, timeout_s: float = 30.0) -> bool:
+        return all(await asyncio.gather(*(rt.land(timeout_s) for rt in self.runtimes)))
+
+    async def resume(self) -> None:
+        await asyncio.gather(*(rt.resume() for rt in self.runtimes))
+
+    async def kill(self) -> None:
+        await asyncio.gather(*(rt.kill() for rt in self.runtimes))
+
+    async def close(self) -> None:
+        await asyncio.gather(*(rt.close() for rt in self.runtimes))
+
+    @property
+    def all_landed(self) -> bool:
+        return all(rt.loop.mode == Mode.LANDED for rt in self.runtimes)
+
+    @property
+    def log_paths(self) -> list[str]:
+        return [str(rt.log.path) for rt in self.runtimes if rt.log is not None]
+
+    def snapshots(self) -> list[dict]:
+        return [rt.snapshot() for rt in self.runtimes]
+
+
+async def _all(coros) -> None:
+    """Run all; when one fails, the others still finish (each vehicle's own sequence), then raise."""
+    results = await asyncio.gather(*coros, return_exceptions=True)
+    for result in results:
+        if isinstance(result, BaseException):
+            raise result

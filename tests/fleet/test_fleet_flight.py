@@ -1,0 +1,76 @@
+"""Four simulated vehicles flown at once by one daemon over real UDP; one of them is pushed."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from groundstation import flightlog, report
+from groundstation.config import load
+from procs import REPO, Procs, free_udp_port_block, wait_status
+
+N = 4
+PUSHED = 3
+
+
+@pytest.fixture
+def procs(tmp_path):
+    p = Procs(tmp_path)
+    yield p
+    p.close()
+
+
+def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp_path):
+    base = free_udp_port_block(N)
+    scenario = procs.scenario((8.0, 2.0, (1.0, 0.0, 0.0)))
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{base}",
+         "--mocap", f"127.0.0.1:{procs.mocap_port}", "--truth-log", str(procs.truth), "--count", str(N),
+         "--scenario", str(scenario), "--scenario-on", str(PUSHED)],
+        stdout=subprocess.PIPE, text=True, cwd=REPO)
+    procs.children.append(sim)
+    assert sim.stdout.readline().startswith("sim-vehicle ready")
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--json", "--duration", "22",
+         "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{procs.mocap_port}",
+         "--set", f"log.dir='{tmp_path}'"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    procs.children.append(daemon)
+
+    seen: dict[int, dict] = {}
+
+    def all_hovering(status: dict) -> bool:
+        seen[status["sysid"]] = status
+        return len(seen) == N and all(s["mode"] == "position" for s in seen.values())
+
+    wait_status(daemon, all_hovering, 40.0)
+    assert sorted(seen) == [1, 2, 3, 4]
+    assert {s["body"] for s in seen.values()} == {f"quad{k}" for k in range(1, N + 1)}
+    # each vehicle flies on its own body's poses: its estimate sits on its own spawn point of the
+    # 2 × 2 grid (1 m apart), not on another vehicle's
+    positions = np.array([seen[k]["position"][:2] for k in range(1, N + 1)])
+    assert np.linalg.norm(positions - [[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [0.5, 0.5]], axis=1).max() < 0.05
+    assert all(s["mocap"]["rate_hz"] > 90 for s in seen.values())
+    assert daemon.wait(60) == 0
+
+    cfg = load()
+    for k in range(1, N + 1):
+        log = flightlog.read(next(tmp_path.glob(f"flight-*-v{k}.csv")))
+        modes = set(log["mode"])
+        assert "landed" in modes
+        if k == PUSHED:
+            assert "interaction" in modes
+        else:
+            assert "interaction" not in modes, f"vehicle {k} was not pushed but switched"
+        latency = np.array(log["tick_latency_ms"])
+        assert np.isfinite(latency).sum() > 1000  # pose-driven ticks, each timed
+    r = report.evaluate(next(tmp_path.glob(f"flight-*-v{PUSHED}.csv")), tmp_path / f"truth_{PUSHED}.csv", None, cfg)
+    assert r["takeoff_ok"] and r["landed_ok"]
+    assert len(r["interaction_intervals"]) == 1 and r["false_switches"] == 0
+    assert r["detect_delay_s"][0] <= 0.3 + 0.2
+    assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
+    quiet = report.evaluate(next(tmp_path.glob("flight-*-v1.csv")), tmp_path / "truth_1.csv", None, cfg)
+    assert quiet["interaction_intervals"] == [] and quiet["hover_rms_m"] < 0.01
