@@ -66,3 +66,61 @@ def test_cli_missing_config_file(tmp_path):
                          capture_output=True, text=True, timeout=30)
     assert res.returncode == 2
     assert "not found" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+FLEET = """
+[[vehicles]]
+sysid = 1
+body_name = "quad1"
+url = "udpin:0.0.0.0:14540"
+
+[[vehicles]]
+sysid = 7
+body_name = "heavy"
+url = "udpin:0.0.0.0:14547"
+set = { "vehicle.mass_kg" = 1.6, "admittance.mass_kg" = [0.8, 0.8, 0.8] }
+"""
+
+
+def test_vehicles_list_gives_one_config_per_vehicle_with_its_overrides(tmp_path):
+    f = tmp_path / "fleet.toml"
+    f.write_text("[switching]\nthreshold_n = 0.4\n" + FLEET)
+    one, heavy = config.load(f).fleet()
+    assert (one.vehicle.sysid, one.mocap.body_name, one.link.url) == (1, "quad1", "udpin:0.0.0.0:14540")
+    assert (heavy.vehicle.sysid, heavy.mocap.body_name, heavy.link.url) == (7, "heavy", "udpin:0.0.0.0:14547")
+    assert heavy.vehicle.mass_kg == 1.6 and heavy.admittance.mass_kg == (0.8, 0.8, 0.8)
+    assert one.vehicle.mass_kg == 1.0 and one.admittance.mass_kg == (0.5, 0.5, 0.5)
+    assert one.switching.threshold_n == heavy.switching.threshold_n == 0.4  # the shared sections
+    assert not one.vehicles and config.load().fleet() == [config.load()]
+    # a --set (or a TUI edit) of the shared sections reaches every vehicle
+    assert [c.switching.dwell_s for c in config.load(f).replace("switching", dwell_s=0.5).fleet()] == [0.5, 0.5]
+
+
+@pytest.mark.parametrize("entry, words", [
+    ('sysid = 2\nbody_name = "quad2"\nset = { "admittance.mass" = 1 }', ["[[vehicles]] #2 (sysid 2) set", "[admittance] mass"]),
+    ('sysid = 2\nbody_name = "quad2"\nset = { "vehicle.mass_kg" = -1 }', ["[[vehicles]] #2 (sysid 2)", "[vehicle] mass_kg", "> 0"]),
+    ('sysid = 1\nbody_name = "quad2"', ["[[vehicles]] #2", "sysid = 1", "vehicle #1"]),
+    ('sysid = 2\nbody_name = "quad1"', ["[[vehicles]] #2", "body_name = 'quad1'"]),
+    ('sysid = 2', ["[[vehicles]] #2", "body_name missing"]),
+    ('sysid = 2\nbody_name = "quad2"\nspeed = 3', ["[[vehicles]] #2", "unknown key 'speed'"]),
+    ('sysid = 2\nbody_name = "quad2"\nset = { "vehicle.sysid" = 3 }', ["[[vehicles]] #2 set", "keys of the entry itself"]),
+    ('sysid = 300\nbody_name = "quad2"', ["[[vehicles]] #2", "[vehicle] sysid", "<= 255"]),
+])
+def test_bad_vehicle_entry_is_one_line_naming_it(tmp_path, entry, words):
+    f = tmp_path / "fleet.toml"
+    f.write_text('[[vehicles]]\nsysid = 1\nbody_name = "quad1"\n\n[[vehicles]]\n' + entry + "\n")
+    with pytest.raises(config.ConfigError) as err:
+        config.load(f)
+    msg = str(err.value)
+    assert "\n" not in msg and str(f) in msg
+    for w in words:
+        assert w in msg
+
+
+def test_with_fleet_numbers_vehicles_like_the_simulated_fleet():
+    cfgs = config.load(overrides=["link.url=udpin:127.0.0.1:24000"]).with_fleet(3).fleet()
+    assert [(c.vehicle.sysid, c.mocap.body_name, c.link.url) for c in cfgs] == [
+        (1, "quad1", "udpin:127.0.0.1:24000"), (2, "quad2", "udpin:127.0.0.1:24001"), (3, "quad3", "udpin:127.0.0.1:24002")]
+    assert config.load().with_fleet(1) == config.load()
+    with pytest.raises(config.ConfigError, match="beyond 65535"):
+        config.load(overrides=["link.url=udpin:127.0.0.1:65530"]).with_fleet(10)
