@@ -1,7 +1,8 @@
 """Several vehicles from one ground station: one `Runtime` per vehicle on one event loop.
 
 Each vehicle has its own link, estimator, controller, admittance, switching and failsafes (its own
-`Config` from `Config.fleet()`); the mocap stream is shared and demultiplexed by body name
+`Config` from `Config.fleet()`); vehicles with the same [link] url share one connection (a radio, one
+UDP endpoint) and each obeys only its own sysid; the mocap stream is shared and demultiplexed by body name
 (`mocap.demux`). The fleet starts, takes off, lands, resumes and kills them together; a vehicle that
 fails does not stop the others from landing.
 """
@@ -13,7 +14,7 @@ from typing import Callable
 
 from groundstation.config import Config, ConfigError
 from groundstation.flightlog import FlightLog
-from groundstation.link.factory import open_link
+from groundstation.link.factory import open_fleet_links
 from groundstation.mocap.factory import open_fleet_adapters
 from groundstation.runtime import Runtime
 from groundstation.types import Mode
@@ -27,22 +28,17 @@ def build(cfg: Config, link_kind: str = "mavlink", vehicle_url: str | None = Non
     cfgs = cfg.fleet()
     if vehicle_url is not None and len(cfgs) > 1:
         raise ConfigError(f"--vehicle {vehicle_url!r} names one vehicle's link; a fleet's links come from [[vehicles]] url")
-    urls = [c.link.url for c in cfgs]
-    shared = sorted({u for u in urls if urls.count(u) > 1})
-    if shared:
-        raise ConfigError(f"[[vehicles]] url {shared[0]!r} is given to several vehicles: give each its own link "
-                          "(a link shared by several vehicles is not supported yet)")
+    links = open_fleet_links(cfgs, link_kind, vehicle_url)  # signs with [link] signing_key_file, if set
     adapters = open_fleet_adapters(cfgs, mocap)
     stem = log_stem or FlightLog.default_stem()
     runtimes = []
-    for c, adapter in zip(cfgs, adapters):
+    for c, link, adapter in zip(cfgs, links, adapters):
         sink = on_event
         if on_event is not None and len(cfgs) > 1:
             sink = (lambda sysid: lambda t, text: on_event(t, f"v{sysid}: {text}"))(c.vehicle.sysid)
         flight_log = None
         if log:
             flight_log = FlightLog(c.log.dir, stem if len(cfgs) == 1 else f"{stem}-v{c.vehicle.sysid}")
-        link = open_link(c, link_kind, vehicle_url)  # signs with [link] signing_key_file, if set
         if flight_log is not None and hasattr(link, "on_frame"):
             link.on_frame = flight_log.mavlink  # the raw MAVLink stream, both directions, into the flight's .tlog
         runtimes.append(Runtime(c, link, adapter, flight_log, sink))

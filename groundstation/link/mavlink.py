@@ -11,7 +11,8 @@ counted (`status.counters`, shown as "link" in the daemon's --json):
   rejected_datagrams UDP datagrams of which nothing was accepted
 On UDP each datagram is parsed on its own (a frame never spans datagrams), so a truncated one cannot
 swallow the start of the next; replies go only to addresses the vehicle's accepted frames came from.
-`on_frame(bytes)`, if set, sees every frame sent and every frame accepted (the flight log's .tlog).
+`on_frame(bytes)`, if set, sees every frame sent to its vehicle (or to all) and every frame accepted
+from it (the flight log's .tlog). Several vehicles may share one connection (`MavlinkPort`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import asyncio
 import math
 import os
 import time
+from collections.abc import MutableMapping
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
 
@@ -40,80 +42,106 @@ MAX_DATAGRAMS_PER_WAKEUP = 100
 SIGNING_LINK_ID = 0
 
 
-class MavlinkLink:
-    def __init__(self, cfg: Config, url: str | None = None):
-        self.cfg = cfg
-        self.url = url or cfg.link.url
-        self.status = VehicleStatus(counters={
-            "rx": 0, "bad_data": 0, "foreign": 0, "heartbeats": 0, "setpoints_sent": 0,
-            "rejected_setpoints": 0, "odometry_sent": 0, "acks": 0, "unknown": 0, "rejected_datagrams": 0,
-        })
-        self.on_message = None  # optional callback(msg) for observers (flight log, TUI)
-        self.on_frame = None  # optional callback(bytes): every frame sent or accepted (the .tlog)
+class FanOut(MutableMapping):
+    """Counters of a shared port: every increment lands in each vehicle link's own counters."""
+
+    def __init__(self):
+        self.targets: list[dict[str, int]] = []
+
+    def __getitem__(self, key: str) -> int:
+        return self.targets[0].get(key, 0) if self.targets else 0
+
+    def __setitem__(self, key: str, value: int) -> None:
+        delta = value - self[key]
+        for counters in self.targets:
+            counters[key] = counters.get(key, 0) + delta
+
+    def __delitem__(self, key: str) -> None:
+        for counters in self.targets:
+            counters.pop(key, None)
+
+    def __iter__(self):
+        return iter(self.targets[0] if self.targets else ())
+
+    def __len__(self) -> int:
+        return len(self.targets[0]) if self.targets else 0
+
+
+class MavlinkPort:
+    """One MAVLink connection (UDP, TCP or serial) and the vehicle links on it, by (sysid, compid).
+
+    A vehicle's own link has a port to itself; vehicles that share a radio or one UDP endpoint share
+    a port: each then hears every frame on the wire (its counters count the wire's garbage and the
+    other vehicles' frames as foreign) and obeys only frames from its own sysid/compid."""
+
+    def __init__(self, cfg: Config, url: str):
+        self.url = url
         key = read_key(cfg.link.signing_key_file) if cfg.link.signing_key_file else None
-        self._conn = mavutil.mavlink_connection(
-            self.url, source_system=cfg.link.gcs_sysid, source_component=cfg.link.gcs_compid,
+        self.conn = mavutil.mavlink_connection(
+            url, source_system=cfg.link.gcs_sysid, source_component=cfg.link.gcs_compid,
             dialect="common", autoreconnect=True)
-        self._conn.mav.robust_parsing = True
-        self._conn.mav.set_send_callback(self._on_sent)
+        self.conn.mav.robust_parsing = True
+        self.conn.mav.set_send_callback(self._on_sent)
+        self.counters = FanOut()
         # With a key nothing unsigned is accepted, not even HEARTBEAT: the vehicle signs its own, and an
         # unsigned "disarmed" heartbeat would otherwise make us believe it landed.
-        self.signing = Signing(self._conn, key, self.status.counters, SIGNING_LINK_ID) if key else None
-        self._target = (cfg.vehicle.sysid, cfg.vehicle.compid)
-        self._boot_s = time.monotonic()
-        self._acks: dict[int, asyncio.Future] = {}
-        self._params: dict[str, asyncio.Future] = {}
-        self._heartbeat_seen = asyncio.Event()
-        self._tasks: list[asyncio.Task] = []
+        self.signing = Signing(self.conn, key, self.counters, SIGNING_LINK_ID) if key else None
+        self.links: dict[tuple[int, int], MavlinkLink] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._odo_cov = odometry_pose_covariance(cfg, math.nan)
+        self._heartbeat: asyncio.Task | None = None
 
-    # ---- lifecycle --------------------------------------------------------------------------
-    async def connect(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._loop.add_reader(self._conn.port.fileno(), self._on_readable)
-        self._tasks.append(asyncio.create_task(self._heartbeat_task()))
-        try:
-            await asyncio.wait_for(self._heartbeat_seen.wait(), self.cfg.link.heartbeat_timeout_s)
-        except asyncio.TimeoutError:
-            c = self.status.counters
-            hint = ""
-            if self.signing is not None and c["unsigned_rejected"] + c["bad_signature"] + c["replayed"]:
-                hint = (f" ({c['unsigned_rejected']} unsigned and {c['bad_signature'] + c['replayed']} wrongly "
-                        f"signed frames rejected: does the vehicle sign with the same key?)")
-            raise TimeoutError(f"no heartbeat from vehicle sysid {self._target[0]} on {self.url} "
-                               f"within {self.cfg.link.heartbeat_timeout_s:.0f} s{hint}") from None
+    def attach(self, link: "MavlinkLink") -> None:
+        if link.target in self.links:
+            raise ValueError(f"two links for vehicle sysid {link.target[0]} on {self.url}")
+        self.links[link.target] = link
+        self.counters.targets.append(link.status.counters)
+        if self.signing is not None:
+            for name in ("bad_signature", "replayed", "unsigned_rejected"):
+                link.status.counters.setdefault(name, 0)
 
-    def close(self) -> None:
-        for task in self._tasks:
-            task.cancel()
+    def open(self) -> None:
+        """Start reading and sending our heartbeat (once, whichever link connects first)."""
+        if self._loop is None:
+            self._loop = asyncio.get_running_loop()
+            self._loop.add_reader(self.conn.port.fileno(), self._on_readable)
+            self._heartbeat = asyncio.create_task(self._heartbeat_task())
+
+    def release(self, link: "MavlinkLink") -> None:
+        """A link is done with the port; the last one closes it."""
+        self.links.pop(link.target, None)
+        if link.status.counters in self.counters.targets:
+            self.counters.targets.remove(link.status.counters)
+        if self.links:
+            return
+        if self._heartbeat is not None:
+            self._heartbeat.cancel()
         if self._loop is not None:
-            self._loop.remove_reader(self._conn.port.fileno())
-        self._conn.close()
+            self._loop.remove_reader(self.conn.port.fileno())
+        self.conn.close()
 
     async def _heartbeat_task(self) -> None:
         while True:
-            self._conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                          mavlink.MAV_STATE_ACTIVE)
+            self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                         mavlink.MAV_STATE_ACTIVE)
             await asyncio.sleep(1.0)
 
     # ---- receiving --------------------------------------------------------------------------
     def _on_readable(self) -> None:
-        if not isinstance(self._conn, mavutil.mavudp):  # a byte stream (serial, TCP): pymavlink frames it
+        if not isinstance(self.conn, mavutil.mavudp):  # a byte stream (serial, TCP): pymavlink frames it
             self._read_stream()
             return
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
-                data, addr = self._conn.port.recvfrom(65535)
+                data, addr = self.conn.port.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # e.g. ECONNREFUSED on udpout while nobody listens
-                self.status.counters["bad_data"] += 1
+                self.counters["bad_data"] += 1
                 return
             self._on_datagram(data, addr)
 
     def _on_datagram(self, data: bytes, addr) -> None:
-        counters, mav = self.status.counters, self._conn.mav
+        counters, mav = self.counters, self.conn.mav
         try:
             msgs = mav.parse_buffer(data) or []
             bad = False
@@ -131,39 +159,92 @@ class MavlinkLink:
             counters["bad_data"] += 1
         if not accepted:
             counters["rejected_datagrams"] += 1
-        elif self._conn.udp_server and addr not in self._conn.clients:
-            self._conn.clients.add(addr)  # where our own frames go (pymavlink adds any sender)
-            self._conn.clients_last_alive[addr] = time.time()
+        elif self.conn.udp_server and addr not in self.conn.clients:
+            self.conn.clients.add(addr)  # where our own frames go (pymavlink adds any sender)
+            self.conn.clients_last_alive[addr] = time.time()
 
     def _read_stream(self) -> None:
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
-                msg = self._conn.recv_msg()
+                msg = self.conn.recv_msg()
             except (OSError, ValueError, IndexError):  # pymavlink raises these on some garbage
-                self.status.counters["bad_data"] += 1
+                self.counters["bad_data"] += 1
                 return
             if msg is None:
                 return
             if self._handle(msg) is None:
-                self.status.counters["bad_data"] += 1
+                self.counters["bad_data"] += 1
 
     def _handle(self, msg) -> bool | None:
-        """True: accepted from the vehicle; False: ignored (counted); None: malformed (caller counts)."""
-        kind = msg.get_type()
-        counters = self.status.counters
-        if kind == "BAD_DATA":
+        """True: accepted from one of our vehicles; False: ignored (counted); None: malformed (caller counts)."""
+        counters = self.counters
+        if msg.get_type() == "BAD_DATA":
             # a signature rejection is counted by Signing, the rest as bad_data by the caller
             return False if getattr(msg, "reason", "") == "Invalid signature" else None
         if isinstance(msg, mavlink.MAVLink_unknown):  # unknown ids bypass CRC and signature checks
             counters["unknown"] += 1
             return False
         counters["rx"] += 1
-        if self.on_frame is not None:
-            self.on_frame(bytes(msg.get_msgbuf()))
-        if (msg.get_srcSystem(), msg.get_srcComponent()) != self._target:
-            counters["foreign"] += 1
+        link = self.links.get((msg.get_srcSystem(), msg.get_srcComponent()))
+        for other in self.links.values():
+            if other is not link:
+                other.status.counters["foreign"] += 1
+        if link is None:
             return False
-        self._conn.post_message(msg)  # pymavlink's sequence-loss count
+        if link.on_frame is not None:
+            link.on_frame(bytes(msg.get_msgbuf()))
+        self.conn.post_message(msg)  # pymavlink's sequence-loss count
+        link.accept(msg)
+        return True
+
+    def _on_sent(self, msg) -> None:
+        target = getattr(msg, "target_system", 0)
+        for link in self.links.values():
+            if link.on_frame is not None and target in (0, link.target[0]):
+                link.on_frame(bytes(msg.get_msgbuf()))
+
+
+class MavlinkLink:
+    def __init__(self, cfg: Config, url: str | None = None, port: MavlinkPort | None = None):
+        self.cfg = cfg
+        self.url = url or cfg.link.url
+        self.status = VehicleStatus(counters={
+            "rx": 0, "bad_data": 0, "foreign": 0, "heartbeats": 0, "setpoints_sent": 0,
+            "rejected_setpoints": 0, "odometry_sent": 0, "acks": 0, "unknown": 0, "rejected_datagrams": 0,
+        })
+        self.on_message = None  # optional callback(msg) for observers (flight log, TUI)
+        self.on_frame = None  # optional callback(bytes): every frame sent or accepted (the .tlog)
+        self.target = (cfg.vehicle.sysid, cfg.vehicle.compid)
+        self._port = port or MavlinkPort(cfg, self.url)
+        self._port.attach(self)
+        self._conn = self._port.conn
+        self.signing = self._port.signing
+        self._boot_s = time.monotonic()
+        self._acks: dict[int, asyncio.Future] = {}
+        self._params: dict[str, asyncio.Future] = {}
+        self._heartbeat_seen = asyncio.Event()
+        self._odo_cov = odometry_pose_covariance(cfg, math.nan)
+
+    # ---- lifecycle --------------------------------------------------------------------------
+    async def connect(self) -> None:
+        self._port.open()
+        try:
+            await asyncio.wait_for(self._heartbeat_seen.wait(), self.cfg.link.heartbeat_timeout_s)
+        except asyncio.TimeoutError:
+            c = self.status.counters
+            hint = ""
+            if self.signing is not None and c["unsigned_rejected"] + c["bad_signature"] + c["replayed"]:
+                hint = (f" ({c['unsigned_rejected']} unsigned and {c['bad_signature'] + c['replayed']} wrongly "
+                        f"signed frames rejected: does the vehicle sign with the same key?)")
+            raise TimeoutError(f"no heartbeat from vehicle sysid {self.target[0]} on {self.url} "
+                               f"within {self.cfg.link.heartbeat_timeout_s:.0f} s{hint}") from None
+
+    def close(self) -> None:
+        self._port.release(self)
+
+    # ---- receiving (from the port: a valid frame of our vehicle) ---------------------------
+    def accept(self, msg) -> None:
+        kind = msg.get_type()
         self.status.last_rx_t_s = time.monotonic()
         if self.on_message is not None:
             self.on_message(msg)
@@ -175,7 +256,7 @@ class MavlinkLink:
             except ValueError:
                 self.status.landed_state = LandedState.UNDEFINED
         elif kind == "COMMAND_ACK":
-            counters["acks"] += 1
+            self.status.counters["acks"] += 1
             fut = self._acks.get(msg.command)
             if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 fut.set_result(msg.result)
@@ -183,11 +264,6 @@ class MavlinkLink:
             fut = self._params.get(msg.param_id)
             if fut is not None and not fut.done():
                 fut.set_result(float(msg.param_value))
-        return True
-
-    def _on_sent(self, msg) -> None:
-        if self.on_frame is not None:
-            self.on_frame(bytes(msg.get_msgbuf()))
 
     def _on_heartbeat(self, msg) -> None:
         st = self.status
@@ -218,7 +294,7 @@ class MavlinkLink:
             return False
         p, q, r = (float(v) for v in cmd.rates_frd_rad_s)
         self._conn.mav.set_attitude_target_send(
-            self._boot_ms(), *self._target, IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0], p, q, r,
+            self._boot_ms(), *self.target, IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0], p, q, r,
             float(cmd.thrust_norm))
         self.status.counters["setpoints_sent"] += 1
         return True
@@ -238,7 +314,7 @@ class MavlinkLink:
         for attempt in range(ACK_RETRIES):
             fut = asyncio.get_running_loop().create_future()
             self._acks[command] = fut
-            self._conn.mav.command_long_send(*self._target, command, attempt, *p)
+            self._conn.mav.command_long_send(*self.target, command, attempt, *p)
             try:
                 return await asyncio.wait_for(fut, ACK_TIMEOUT_S)
             except asyncio.TimeoutError:
@@ -275,7 +351,7 @@ class MavlinkLink:
         for _ in range(ACK_RETRIES):
             fut = asyncio.get_running_loop().create_future()
             self._params[name] = fut
-            self._conn.mav.param_request_read_send(*self._target, name.encode(), -1)
+            self._conn.mav.param_request_read_send(*self.target, name.encode(), -1)
             try:
                 return await asyncio.wait_for(fut, timeout_s / ACK_RETRIES)
             except asyncio.TimeoutError:

@@ -55,6 +55,7 @@ def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp
     assert np.linalg.norm(positions - [[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [0.5, 0.5]], axis=1).max() < 0.05
     assert all(s["mocap"]["rate_hz"] > 90 for s in seen.values())
     assert daemon.wait(60) == 0
+    procs.close()  # the simulator writes its truth logs out
 
     cfg = load()
     for k in range(1, N + 1):
@@ -74,3 +75,53 @@ def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp
     assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
     quiet = report.evaluate(next(tmp_path.glob("flight-*-v1.csv")), tmp_path / "truth_1.csv", None, cfg)
     assert quiet["interaction_intervals"] == [] and quiet["hover_rms_m"] < 0.01
+
+
+def test_two_vehicles_on_one_shared_link_each_obey_their_own_sysid(procs, tmp_path):
+    """Two vehicles behind one UDP endpoint (as behind one radio): one connection, demultiplexed by
+    sysid; each flies on its own body and counts the other's frames as foreign."""
+    port = procs.mav_port
+    body2 = tmp_path / "quad2.toml"
+    body2.write_text('[mocap]\nbody_name = "quad2"\n')
+    for sysid, extra in ((1, []), (2, ["--config", str(body2)])):
+        sim = subprocess.Popen(
+            [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{port}", "--sysid", str(sysid),
+             "--mocap", f"127.0.0.1:{procs.mocap_port}", "--truth-log", str(tmp_path / f"truth{sysid}.csv"), *extra],
+            stdout=subprocess.PIPE, text=True, cwd=REPO)
+        procs.children.append(sim)
+        assert sim.stdout.readline().startswith("sim-vehicle ready")
+    fleet = tmp_path / "shared.toml"
+    fleet.write_text(f'[link]\nurl = "udpin:127.0.0.1:{port}"\nforward_odometry = false\n'
+                     '[[vehicles]]\nsysid = 1\nbody_name = "quad1"\n[[vehicles]]\nsysid = 2\nbody_name = "quad2"\n')
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--config", str(fleet), "--json", "--duration", "8",
+         "--mocap", f"sim:127.0.0.1:{procs.mocap_port}", "--set", f"log.dir='{tmp_path}'"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    procs.children.append(daemon)
+    seen: dict[int, dict] = {}
+
+    def both_hovering(status: dict) -> bool:
+        seen[status["sysid"]] = status
+        return len(seen) == 2 and all(s["mode"] == "position" for s in seen.values())
+
+    wait_status(daemon, both_hovering, 40.0)
+    for sysid, status in seen.items():
+        link = status["link"]
+        assert link["heartbeats"] >= 3 and link["foreign"] > 100 and link["bad_data"] == 0
+        assert status["position"][2] == pytest.approx(-1.0, abs=0.05)
+    assert daemon.wait(40) == 0
+    procs.close()  # the simulators write their truth logs out
+    for sysid in (1, 2):
+        truth = report.read_truth(tmp_path / f"truth{sysid}.csv")
+        assert truth["z_m"].min() == pytest.approx(-1.0, abs=0.08)  # each flew (its own setpoints) ...
+        assert truth["armed"][-1] == 0  # ... and landed
+
+
+def test_forwarding_odometry_on_a_shared_link_is_refused(tmp_path):
+    fleet = tmp_path / "shared.toml"
+    fleet.write_text('[[vehicles]]\nsysid = 1\nbody_name = "quad1"\n[[vehicles]]\nsysid = 2\nbody_name = "quad2"\n')
+    res = subprocess.run([sys.executable, "-m", "groundstation.cli", "daemon", "--config", str(fleet)],
+                         capture_output=True, text=True, timeout=30, cwd=REPO)
+    assert res.returncode == 2
+    assert "forward_odometry" in res.stderr and "shared by sysids 1, 2" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
