@@ -7,7 +7,9 @@ Conventions used everywhere in the ground station:
 - rotation vectors (axis * angle, rad) parametrise small attitude errors in the body frame:
   q = q_ref ⊗ exp(δθ).
 All functions accept arrays with leading batch dimensions (..., 4) / (..., 3) so the estimator can
-push every sigma point through one call.
+push every sigma point through one call. A single quaternion or vector takes a plain-float path
+(same formulas): numpy costs ~5 µs per call on 4 numbers, which the per-tick controller would pay
+dozens of times.
 """
 
 from __future__ import annotations
@@ -23,6 +25,11 @@ GRAVITY_M_S2 = 9.80665
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b."""
     a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.ndim == 1 and b.ndim == 1:
+        aw, ax, ay, az = a.tolist()
+        bw, bx, by, bz = b.tolist()
+        return np.array((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                         aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw))
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
@@ -44,6 +51,11 @@ def quat_conj(q: np.ndarray) -> np.ndarray:
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternion with w >= 0 (the hemisphere is fixed so differences never wrap by 2π)."""
     q = np.asarray(q, float)
+    if q.ndim == 1:
+        w, x, y, z = q.tolist()
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        n = -n if w / n < 0.0 else n
+        return np.array((w / n, x / n, y / n, z / n))
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0.0, -q, q)
 
@@ -51,6 +63,11 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 def quat_exp(rotvec: np.ndarray) -> np.ndarray:
     """Unit quaternion of a rotation vector (rad), exact for any angle."""
     v = np.asarray(rotvec, float)
+    if v.ndim == 1:
+        x, y, z = v.tolist()
+        angle = math.sqrt(x * x + y * y + z * z)
+        scale = 0.5 - angle**2 / 48.0 if angle < 1e-8 else math.sin(0.5 * angle) / angle
+        return np.array((math.cos(0.5 * angle), x * scale, y * scale, z * scale))
     angle = np.linalg.norm(v, axis=-1, keepdims=True)
     half = 0.5 * angle
     # sin(x/2)/x with its series near 0, so tiny angles keep full precision
@@ -62,6 +79,12 @@ def quat_exp(rotvec: np.ndarray) -> np.ndarray:
 def quat_log(q: np.ndarray) -> np.ndarray:
     """Rotation vector (rad) of a unit quaternion, angle in [0, π] (q and −q give the same)."""
     q = quat_normalize(q)
+    if q.ndim == 1:
+        w, x, y, z = q.tolist()
+        w = min(max(w, -1.0), 1.0)
+        s = math.sqrt(x * x + y * y + z * z)
+        scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
+        return np.array((x * scale, y * scale, z * scale))
     w = np.clip(q[..., :1], -1.0, 1.0)
     vec = q[..., 1:]
     s = np.linalg.norm(vec, axis=-1, keepdims=True)
@@ -74,20 +97,21 @@ def quat_log(q: np.ndarray) -> np.ndarray:
 
 def rotmat_to_quat(r: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, stable for any angle)."""
-    tr = np.trace(r)
-    i = int(np.argmax([tr, r[0, 0], r[1, 1], r[2, 2]]))
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(r, float).tolist()
+    tr = m00 + m11 + m22
+    i = max(range(4), key=(tr, m00, m11, m22).__getitem__)
     if i == 0:
         s = 2.0 * math.sqrt(1.0 + tr)
-        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+        q = [0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
     elif i == 1:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = [(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s]
     elif i == 2:
-        s = 2.0 * math.sqrt(1.0 - r[0, 0] + r[1, 1] - r[2, 2])
-        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+        s = 2.0 * math.sqrt(1.0 - m00 + m11 - m22)
+        q = [(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s]
     else:
-        s = 2.0 * math.sqrt(1.0 - r[0, 0] - r[1, 1] + r[2, 2])
-        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+        s = 2.0 * math.sqrt(1.0 - m00 - m11 + m22)
+        q = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
     return quat_normalize(np.array(q))
 
 
@@ -113,6 +137,9 @@ def rotate(q: np.ndarray, v_body: np.ndarray) -> np.ndarray:
 def body_z_ned(q: np.ndarray) -> np.ndarray:
     """The body FRD z axis (pointing down through the vehicle's belly) expressed in NED: R(q) e3."""
     q = np.asarray(q, float)
+    if q.ndim == 1:
+        w, x, y, z = q.tolist()
+        return np.array((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.stack((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)), axis=-1)
 

@@ -91,11 +91,14 @@ class PositionController:
 
 def attitude_from_thrust_axis(z_body_ned: np.ndarray, yaw_rad: float) -> np.ndarray:
     """The attitude whose body z axis is `z_body_ned` (unit, NED) with heading `yaw_rad`."""
-    x_course = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    y_body = np.cross(z_body_ned, x_course)
-    y_body /= np.linalg.norm(y_body)
-    x_body = np.cross(y_body, z_body_ned)
-    return frames.rotmat_to_quat(np.column_stack((x_body, y_body, z_body_ned)))
+    # plain floats: numpy's cross and norm cost ~20 µs each on 3-vectors, this whole function less
+    zx, zy, zz = (float(v) for v in z_body_ned)
+    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)  # the course x axis (cx, cy, 0)
+    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx  # y = z × x_course
+    n = math.sqrt(yx * yx + yy * yy + yz * yz)
+    yx, yy, yz = yx / n, yy / n, yz / n
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # x = y × z
+    return frames.rotmat_to_quat(np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]]))
 
 
 def tilt_rate_feedforward(q: np.ndarray, axis_ned: np.ndarray, jerk_ned_m_s3: np.ndarray) -> np.ndarray:
