@@ -14,6 +14,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -75,9 +76,10 @@ class EstimatedState:
     on_ground: bool
 
 
-@dataclass(frozen=True)
-class ActuatorCommand:
-    """Normalized collective thrust and body-rate command (FRD, rad/s); rates None = motors off."""
+class ActuatorCommand(NamedTuple):
+    """Normalized collective thrust and body-rate command (FRD, rad/s); rates None = motors off.
+
+    Immutable; a NamedTuple rather than a frozen dataclass because one is made per setpoint."""
 
     thrust_norm: float
     rate_cmd_frd_rad_s: tuple[float, float, float] | None
@@ -138,12 +140,13 @@ class Autopilot:
     # --- inputs -------------------------------------------------------------------------------
     def on_setpoint(self, t_s: float, thrust_norm: float | None, rate_cmd_frd_rad_s: Sequence[float]) -> None:
         """An offboard body-rate setpoint (FRD, rad/s) and normalized thrust (None: keep the last)."""
-        if self._last_setpoint_s is None or t_s - self._last_setpoint_s > STREAM_MAX_GAP_S:
+        last_s = self._last_setpoint_s
+        if last_s is None or t_s - last_s > STREAM_MAX_GAP_S:
             self._stream_start_s = t_s
         self._last_setpoint_s = t_s
         thrust = self._setpoint.thrust_norm if thrust_norm is None else min(max(float(thrust_norm), 0.0), 1.0)
-        p, q, r = (float(v) for v in rate_cmd_frd_rad_s)
-        self._setpoint = ActuatorCommand(thrust, (p, q, r))
+        p, q, r = rate_cmd_frd_rad_s
+        self._setpoint = ActuatorCommand(thrust, (float(p), float(q), float(r)))
 
     def command(self, t_s: float, command_id: int, params: Sequence[float]) -> int | None:
         """Handle a MAV_CMD (params 1..7); return its MAV_RESULT, or None if not a commander command."""

@@ -78,11 +78,35 @@ def _vec(values: Sequence[float]) -> list[float]:
     return [float(values[0]), float(values[1]), float(values[2])]
 
 
+def quat_wxyz_from_matrix(r: Sequence[float]) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z), w >= 0, of a row-major 3x3 rotation matrix.
+
+    Plain floats: scipy's algorithm (the largest of the diagonal and the trace picks the formula)
+    without its ~50 us of overhead per call; agrees with `Rotation.from_matrix(..).as_quat(canonical=True)`
+    to rounding.
+    """
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = r
+    trace = m00 + m11 + m22
+    if m00 >= m11 and m00 >= m22 and m00 >= trace:
+        x, y, z, w = 1.0 - trace + 2.0 * m00, m10 + m01, m20 + m02, m21 - m12
+    elif m11 >= m22 and m11 >= trace:
+        x, y, z, w = m01 + m10, 1.0 - trace + 2.0 * m11, m21 + m12, m02 - m20
+    elif m22 >= trace:
+        x, y, z, w = m02 + m20, m12 + m21, 1.0 - trace + 2.0 * m22, m10 - m01
+    else:
+        x, y, z, w = m21 - m12, m02 - m20, m10 - m01, 1.0 + trace
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if w < 0.0 or (w == 0.0 and (x < 0.0 or (x == 0.0 and (y < 0.0 or (y == 0.0 and z < 0.0))))):
+        n = -n
+    return (w / n, x / n, y / n, z / n)
+
+
 class Quadrotor:
     """The simulated vehicle's true state and physics (world NED, body FRD, SI units).
 
     The step works on plain floats (numpy costs ~1 us per operation on 3-vectors, which would
-    dominate a 1 kHz loop); the properties hand out numpy copies.
+    dominate a 1 kHz loop) with the parameters cached as floats; the properties hand out numpy
+    copies. The commanded thrust (N) is computed when the command changes, not every step.
     """
 
     def __init__(
@@ -95,6 +119,12 @@ class Quadrotor:
         self.params = params
         self.dt_s = 1.0 / params.physics_rate_hz
         self._lag_gain = 1.0 - math.exp(-self.dt_s / params.motor_time_constant_s)
+        self._inertia = tuple(float(v) for v in params.inertia_kg_m2)
+        self._gyro_bias = tuple(float(v) for v in params.gyro_bias_rad_s)
+        self._rate_t2_s = float(params.rate_time_constant_s)
+        self._mass_kg = float(params.mass_kg)
+        self._drag = float(params.drag_coefficient_n_per_m_s)
+        self._thrust_target_n = thrust_n_from_norm(params, 0.0)
         self.t_s = 0.0
         self.steps = 0
         self._p = _vec(position_ned_m)
@@ -108,7 +138,7 @@ class Quadrotor:
         self.on_ground = self._p[2] >= 0.0
         if self.on_ground:
             self._p[2] = 0.0
-        self.thrust_norm_cmd = 0.0
+        self._thrust_norm_cmd = 0.0
         self._rate_cmd: list[float] | None = None
         self._f_ext = [0.0, 0.0, 0.0]
         self._tau_ext = [0.0, 0.0, 0.0]
@@ -122,6 +152,16 @@ class Quadrotor:
         """
         self.thrust_norm_cmd = min(max(float(thrust_norm), 0.0), 1.0)
         self._rate_cmd = None if rate_cmd_frd_rad_s is None else _vec(rate_cmd_frd_rad_s)
+
+    @property
+    def thrust_norm_cmd(self) -> float:
+        """The normalized collective thrust command reaching the motors, 0..1."""
+        return self._thrust_norm_cmd
+
+    @thrust_norm_cmd.setter
+    def thrust_norm_cmd(self, value: float) -> None:
+        self._thrust_norm_cmd = value
+        self._thrust_target_n = thrust_n_from_norm(self.params, value)
 
     def set_external(self, force_ned_n: Sequence[float], torque_frd_nm: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         """External force (world NED, N) and torque (body FRD, N m), held until changed."""
@@ -186,55 +226,55 @@ class Quadrotor:
 
     def step(self) -> None:
         """One fixed step of dt_s."""
-        p = self.params
         h = self.dt_s
-        ixx, iyy, izz = p.inertia_kg_m2
+        ixx, iyy, izz = self._inertia
         wx, wy, wz = self._w
         lag = self._lag_gain
 
         # Actuators: commanded thrust and rate-loop torque (biased gyro), each through the lag T1.
-        self.thrust_n += lag * (thrust_n_from_norm(p, self.thrust_norm_cmd) - self.thrust_n)
-        tau = self._tau
-        if self._rate_cmd is None:
-            tau = [tau[0] * (1.0 - lag), tau[1] * (1.0 - lag), tau[2] * (1.0 - lag)]
+        thrust_n = self.thrust_n
+        thrust_n += lag * (self._thrust_target_n - thrust_n)
+        self.thrust_n = thrust_n
+        tau0, tau1, tau2 = self._tau
+        rate_cmd = self._rate_cmd
+        if rate_cmd is None:
+            tau0, tau1, tau2 = tau0 * (1.0 - lag), tau1 * (1.0 - lag), tau2 * (1.0 - lag)
         else:
-            bx, by, bz = p.gyro_bias_rad_s
-            cx, cy, cz = self._rate_cmd
-            t2 = p.rate_time_constant_s
-            tau = [
-                tau[0] + lag * (ixx * (cx - wx - bx) / t2 - tau[0]),
-                tau[1] + lag * (iyy * (cy - wy - by) / t2 - tau[1]),
-                tau[2] + lag * (izz * (cz - wz - bz) / t2 - tau[2]),
-            ]
-        self._tau = tau
+            bx, by, bz = self._gyro_bias
+            cx, cy, cz = rate_cmd
+            t2 = self._rate_t2_s
+            tau0 = tau0 + lag * (ixx * (cx - wx - bx) / t2 - tau0)
+            tau1 = tau1 + lag * (iyy * (cy - wy - by) / t2 - tau1)
+            tau2 = tau2 + lag * (izz * (cz - wz - bz) / t2 - tau2)
+        self._tau = [tau0, tau1, tau2]
 
         # Rotation: Euler's equation with the gyroscopic term w x I w.
         ex, ey, ez = self._tau_ext
-        wx_new = wx + h * (tau[0] + ex - (wy * izz * wz - wz * iyy * wy)) / ixx
-        wy_new = wy + h * (tau[1] + ey - (wz * ixx * wx - wx * izz * wz)) / iyy
-        wz_new = wz + h * (tau[2] + ez - (wx * iyy * wy - wy * ixx * wx)) / izz
+        wx_new = wx + h * (tau0 + ex - (wy * izz * wz - wz * iyy * wy)) / ixx
+        wy_new = wy + h * (tau1 + ey - (wz * ixx * wx - wx * izz * wz)) / iyy
+        wz_new = wz + h * (tau2 + ez - (wx * iyy * wy - wy * ixx * wx)) / izz
 
         # Attitude first, so the thrust direction and the reported acceleration share one R.
-        r = self._r
-        r_new = _rotate(r, wx_new, wy_new, wz_new, h)
+        r_new = _rotate(self._r, wx_new, wy_new, wz_new, h)
 
         # Translation: gravity, thrust along body -z, external force, linear drag.
-        m = p.mass_kg
-        drag = p.drag_coefficient_n_per_m_s
-        f = self.thrust_n
+        m = self._mass_kg
+        drag = self._drag
+        f = thrust_n
         vx, vy, vz = self._v
         fx, fy, fz = self._f_ext
         ax = (-f * r_new[2] + fx - drag * vx) / m
         ay = (-f * r_new[5] + fy - drag * vy) / m
         az = (-f * r_new[8] + fz - drag * vz) / m + GRAVITY_M_S2
-        vx_new, vy_new, vz_new = vx + h * ax, vy + h * ay, vz + h * az
+        vz_new = vz + h * az
         px, py, pz = self._p
         pz_new = pz + h * vz_new
 
         if pz_new >= 0.0 and vz_new >= 0.0:
             # On the floor and not lifting off: it holds the body still and level.
-            self._a = [(0.0 - vx) / h, (0.0 - vy) / h, (0.0 - vz) / h]
-            self._f_ground = [m * (self._a[0] - ax), m * (self._a[1] - ay), m * (self._a[2] - az)]
+            a0, a1, a2 = (0.0 - vx) / h, (0.0 - vy) / h, (0.0 - vz) / h
+            self._a = [a0, a1, a2]
+            self._f_ground = [m * (a0 - ax), m * (a1 - ay), m * (a2 - az)]
             self._p = [px, py, 0.0]
             self._v = [0.0, 0.0, 0.0]
             self._w = [0.0, 0.0, 0.0]
@@ -243,15 +283,18 @@ class Quadrotor:
                 self._r = [float(v) for v in level.ravel()]
             self.on_ground = True
         else:
+            vx_new, vy_new = vx + h * ax, vy + h * ay
             self._a = [ax, ay, az]
-            self._f_ground = [0.0, 0.0, 0.0]
+            if self.on_ground:
+                self._f_ground = [0.0, 0.0, 0.0]
             self._p = [px + h * vx_new, py + h * vy_new, pz_new]
             self._v = [vx_new, vy_new, vz_new]
             self._w = [wx_new, wy_new, wz_new]
             self._r = r_new
             self.on_ground = False
 
-        self.steps += 1
-        self.t_s = self.steps * h
-        if self.steps % _REORTHONORMALISE_EVERY_STEPS == 0:
+        steps = self.steps + 1
+        self.steps = steps
+        self.t_s = steps * h
+        if steps % _REORTHONORMALISE_EVERY_STEPS == 0:
             self._r = [float(v) for v in Rotation.from_matrix(self.r_frd_to_ned).as_matrix().ravel()]

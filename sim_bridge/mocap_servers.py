@@ -19,10 +19,13 @@ libraries (qtm-rt, natnet, libmotioncapture) connect to it unchanged.
   suffix carries the frame timestamp (s) and the camera mid-exposure, data-received and transmit
   stamps on a 10 MHz clock.
 
-Both serve two rigid bodies: a static `calibration_wand` first, then the vehicle (config body_name),
-so a client must pick its body by name. Their clocks are the simulation's (time since the vehicle
+Both serve a static `calibration_wand` first, then the vehicle (config body_name) or, for a fleet
+in one process, every vehicle's body in fleet order, all in one frame per capture instant as a real
+system's frame carries all its bodies (`publish_frames`; a missing one is sent as not tracked), so
+a client must pick its body by name. Their clocks are the simulation's (time since the vehicle
 started), as a real system's is its own: nothing here is synchronised with the ground station.
-Frame conversions from NED/FRD are done here with scipy, independently of groundstation/frames.py.
+Frame conversions from NED/FRD are done here on plain floats (checked against scipy in the tests),
+independently of groundstation/frames.py.
 """
 
 from __future__ import annotations
@@ -32,11 +35,10 @@ import math
 import socket
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from sim_bridge.mocap import MocapFrame
 from sim_bridge.params import SimConfigError
@@ -69,11 +71,22 @@ class BodyPose:
     tracked: bool
 
 
+def _quat_to_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """Rotation matrix of the (normalised) quaternion (w, x, y, z)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ])  # fmt: skip
+
+
 def to_system(c: np.ndarray, position_ned_m, quat_wxyz) -> tuple[np.ndarray, np.ndarray, tuple]:
     """(position, rotation matrix, quaternion x, y, z, w) in a system's world whose axes are C in NED:
     v_sys = Cᵀ v_ned and R_sys = Cᵀ R C, whose quaternion is (w, Cᵀ v) since Cᵀ is a rotation."""
     w, x, y, z = quat_wxyz
-    r_ned = Rotation.from_quat([x, y, z, w]).as_matrix()
+    r_ned = _quat_to_matrix(w, x, y, z)
     vx, vy, vz = c.T @ np.array([x, y, z])
     return c.T @ np.asarray(position_ned_m, float), c.T @ r_ned @ c, (float(vx), float(vy), float(vz), float(w))
 
@@ -81,12 +94,35 @@ def to_system(c: np.ndarray, position_ned_m, quat_wxyz) -> tuple[np.ndarray, np.
 _DECOYS: dict[int, BodyPose] = {}
 
 
-def bodies_of(frame: MocapFrame, body_name: str, c: np.ndarray) -> list[BodyPose]:
-    """The decoy and the vehicle, in the system's axes."""
+def _decoy(c: np.ndarray) -> BodyPose:
     decoy = _DECOYS.get(id(c))
     if decoy is None:
         decoy = _DECOYS[id(c)] = BodyPose(DECOY_BODY, *to_system(c, DECOY_POSITION_NED_M, DECOY_QUAT_WXYZ), True)
-    return [decoy, BodyPose(body_name, *to_system(c, frame.position_ned_m, frame.quat_wxyz), frame.tracking_valid)]
+    return decoy
+
+
+def bodies_of(frame: MocapFrame, body_name: str, c: np.ndarray) -> list[BodyPose]:
+    """The decoy and the vehicle, in the system's axes."""
+    return [_decoy(c), BodyPose(body_name, *to_system(c, frame.position_ned_m, frame.quat_wxyz), frame.tracking_valid)]
+
+
+def bodies_of_frames(frames: Sequence[MocapFrame | None], body_names: Sequence[str], c: np.ndarray) -> list[BodyPose]:
+    """The decoy and every vehicle (None: not tracked this frame), in the system's axes."""
+    bodies = [_decoy(c)]
+    for frame, name in zip(frames, body_names):
+        if frame is None:
+            bodies.append(BodyPose(name, np.zeros(3), np.eye(3), (0.0, 0.0, 0.0, 1.0), False))
+        else:
+            bodies.append(BodyPose(name, *to_system(c, frame.position_ned_m, frame.quat_wxyz), frame.tracking_valid))
+    return bodies
+
+
+def _names(body_name: str | Sequence[str]) -> list[str]:
+    return [body_name] if isinstance(body_name, str) else list(body_name)
+
+
+def _first(frames: Sequence[MocapFrame | None]) -> MocapFrame:
+    return next(f for f in frames if f is not None)
 
 
 # =================================================================================================
@@ -259,10 +295,11 @@ class QualisysServer:
 
     KIND, SCHEME = "qualisys", "tcp"
 
-    def __init__(self, host: str, port: int, body_name: str, rate_hz: float):
+    def __init__(self, host: str, port: int, body_name: str | Sequence[str], rate_hz: float):
         self.host, self.port = host, port
-        self.body_names = [DECOY_BODY, body_name]
-        self.body_name = body_name
+        self.vehicle_bodies = _names(body_name)
+        self.body_names = [DECOY_BODY, *self.vehicle_bodies]
+        self.body_name = self.vehicle_bodies[0]
         self.rate_hz = rate_hz
         self.sessions: set[_QtmSession] = set()
         self.last_packet: bytes | None = None
@@ -287,9 +324,16 @@ class QualisysServer:
             self._server = None
 
     def publish(self, frame: MocapFrame) -> None:
-        packet = qtm_6d_packet(round(frame.capture_t_s * 1e6), frame.sequence,
-                               bodies_of(frame, self.body_name, Z_UP_IN_NED))
+        """One vehicle's frame (the first body)."""
+        self.publish_frames([frame])
+
+    def publish_frames(self, frames: Sequence[MocapFrame | None]) -> None:
+        """One frame of every vehicle body, captured at one instant (None: not tracked)."""
+        first = _first(frames)
+        packet = qtm_6d_packet(round(first.capture_t_s * 1e6), first.sequence,
+                               bodies_of_frames(frames, self.vehicle_bodies, Z_UP_IN_NED))
         self.last_packet = packet
+        frame = first
         for session in self.sessions:
             if session.divisor is None or frame.sequence % session.divisor:
                 continue
@@ -362,10 +406,11 @@ class NatNetServer(asyncio.DatagramProtocol):
 
     KIND, SCHEME = "natnet", "udp"
 
-    def __init__(self, host: str, port: int, body_name: str, multicast_group: str | None = None):
+    def __init__(self, host: str, port: int, body_name: str | Sequence[str], multicast_group: str | None = None):
         self.host, self.port = host, port
-        self.body_names = [DECOY_BODY, body_name]
-        self.body_name = body_name
+        self.vehicle_bodies = _names(body_name)
+        self.body_names = [DECOY_BODY, *self.vehicle_bodies]
+        self.body_name = self.vehicle_bodies[0]
         self.multicast_group = multicast_group or None
         self.clients: dict[tuple[str, int], float] = {}
         self.stats = {"requests": 0, "foreign_packets": 0, "frames_sent": 0, "send_errors": 0}
@@ -434,11 +479,17 @@ class NatNetServer(asyncio.DatagramProtocol):
             self._transport.sendto(packet, addr)
 
     def publish(self, frame: MocapFrame) -> None:
+        """One vehicle's frame (the first body)."""
+        self.publish_frames([frame])
+
+    def publish_frames(self, frames: Sequence[MocapFrame | None]) -> None:
+        """One frame of every vehicle body, captured at one instant (None: not tracked)."""
+        frame = _first(frames)
         sent_s = self._sim_clock() if self._sim_clock is not None else frame.send_t_s
         mid = round(frame.capture_t_s * CLOCK_HZ)
         transmit = max(round(sent_s * CLOCK_HZ), mid)
-        packet = natnet_frame(frame.sequence, bodies_of(frame, self.body_name, Y_UP_IN_NED), frame.capture_t_s,
-                              mid, (mid + transmit) // 2, transmit)
+        packet = natnet_frame(frame.sequence, bodies_of_frames(frames, self.vehicle_bodies, Y_UP_IN_NED),
+                              frame.capture_t_s, mid, (mid + transmit) // 2, transmit)
         self.last_frame = packet
         if self._transport is None:
             return

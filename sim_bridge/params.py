@@ -121,6 +121,13 @@ class AutopilotParams:
 
 
 @dataclass(frozen=True)
+class FleetParams:
+    """Several vehicles (`sim-vehicle --count`): their spawn grid on the floor, world NED."""
+
+    spacing_m: float = _spec(0.0, 100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """The whole configuration, one dataclass per toml section."""
 
@@ -130,6 +137,7 @@ class SimConfig:
     telemetry: TelemetryParams
     px4: Px4Params
     autopilot: AutopilotParams
+    fleet: FleetParams
 
 
 _SECTIONS: dict[str, type] = typing.get_type_hints(SimConfig)

@@ -26,14 +26,15 @@ class TruthLog:
         self._writer.writerow(LOG_COLUMNS)
         self._mono0_s = mono_at_sim_zero_s
         self._last_flush_s = time.monotonic()
-        self._is_int = [name in _INT_COLUMNS for name in TRUTH_COLUMNS]
+        # One %-format for the whole row, as csv.writer would write these cells (numbers need no
+        # quoting): %.9g keeps micrometres and micro-newtons while keeping the file about half the
+        # size of repr; t_mono to the microsecond, t_sim to the millisecond; integer columns as ints.
+        cells = ["%.6f", "%.3f"] + ["%d" if name in _INT_COLUMNS else "%.9g" for name in TRUTH_COLUMNS[1:]]
+        self._format = ",".join(cells) + "\r\n"
         self.rows_written = 0
 
     def write(self, row: tuple[float, ...]) -> None:
-        # %.9g keeps micrometres and micro-newtons while keeping the file about half the size of repr.
-        cells = [f"{self._mono0_s + row[0]:.6f}", f"{row[0]:.3f}"]
-        cells += [str(int(v)) if is_int else f"{v:.9g}" for v, is_int in zip(row[1:], self._is_int[1:])]
-        self._writer.writerow(cells)
+        self._file.write(self._format % (self._mono0_s + row[0], *row))
         self.rows_written += 1
         now_s = time.monotonic()
         if now_s - self._last_flush_s >= FLUSH_PERIOD_S:

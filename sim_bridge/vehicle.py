@@ -1,9 +1,15 @@
 """The simulated PX4 vehicle on the network: a MAVLink 2 endpoint (pymavlink, UDP) and the mocap stream.
 
-Runs on asyncio: the pymavlink socket is registered with `loop.add_reader`, a physics task advances
-the `Simulation` by wall-clock time in fixed steps, a telemetry task sends the streams at their
-rates, and mocap frames leave at capture time + latency. Malformed input is counted and dropped,
-never fatal. Simulation time 0 is `start()`; `t_mono = mono0 + t_sim`, `t_unix = unix0 + t_sim`.
+Runs on asyncio: the pymavlink socket is registered with `loop.add_reader`, and a `Runner` drives
+one or several vehicles (a fleet, sim_bridge.fleet) with one physics task that advances each
+`Simulation` by wall-clock time in fixed steps, one telemetry scheduler that sends every vehicle's
+streams at their rates, and one mocap clock: at each frame's send time (capture + latency) it brings
+all vehicles up to the wall clock and sends the frames captured then, one datagram per body on one
+shared socket, and one multi-body frame to the pose servers. Every input (a datagram, a command, the
+hand) first advances its vehicle to the wall clock, so it acts at the right simulated instant. The
+high-rate MAVLink traffic is framed by sim_bridge.mavfast when unsigned (pymavlink otherwise).
+Malformed input is counted and dropped, never fatal. Simulation time 0 is the runner's start;
+`t_mono = mono0 + t_sim`, `t_unix = unix0 + t_sim`.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # someone imported mavutil b
     mavutil.set_dialect(mavutil.current_dialect)
 mavlink = mavutil.mavlink
 
+from sim_bridge.dynamics import quat_wxyz_from_matrix  # noqa: E402
+from sim_bridge.mavfast import FastDecoder, FastEncoder  # noqa: E402
 from sim_bridge.mocap import MocapFrame, pack_mocap_datagram  # noqa: E402
 from sim_bridge.params import SimConfig, SimConfigError, validate_value  # noqa: E402
 from sim_bridge import signing  # noqa: E402
@@ -36,7 +44,9 @@ from sim_bridge.truthlog import TruthLog  # noqa: E402
 
 log = logging.getLogger(__name__)
 
-PHYSICS_TASK_PERIOD_S = 0.002
+# The physics task is a backstop: the mocap clock, the telemetry scheduler and every input already
+# bring the vehicles up to the wall clock before they act.
+PHYSICS_TASK_PERIOD_S = 0.01
 # The "hand" port: each datagram is one world-NED force `<3d` (N), held this long unless renewed,
 # so a client that repeats it while a key is held pushes, and one that stops sending lets go.
 HAND_DATAGRAM = struct.Struct("<3d")
@@ -70,6 +80,16 @@ STREAM_RATE_KEYS = {
 }
 # PX4 answers these two commands whatever the target component, and also when sent to system 0.
 BROADCAST_COMMANDS = (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
+# Unsigned framing without pymavlink objects (sim_bridge.mavfast) for the streamed messages ...
+_TX_HEARTBEAT = FastEncoder(mavlink.MAVLink_heartbeat_message)
+_TX_ATTITUDE = FastEncoder(mavlink.MAVLink_attitude_message)
+_TX_ATTITUDE_QUATERNION = FastEncoder(mavlink.MAVLink_attitude_quaternion_message)
+_TX_LOCAL_POSITION_NED = FastEncoder(mavlink.MAVLink_local_position_ned_message)
+_TX_EXTENDED_SYS_STATE = FastEncoder(mavlink.MAVLink_extended_sys_state_message)
+_TX_SYS_STATUS = FastEncoder(mavlink.MAVLink_sys_status_message)
+# ... and for the two messages the ground station sends at its control and mocap rates.
+_RX = FastDecoder([mavlink.MAVLink_set_attitude_target_message, mavlink.MAVLink_odometry_message])
+MAVLINK_VERSION_BYTE = 3  # HEARTBEAT.mavlink_version as pymavlink fills it in
 
 
 def _parse_hand_datagram(data: bytes) -> tuple[float, float, float] | None:
@@ -108,7 +128,12 @@ class ExternalVision:
 
 
 class SimVehicle:
-    """A simulated PX4 quadrotor on MAVLink 2 / UDP, streaming mocap of its true pose."""
+    """A simulated PX4 quadrotor on MAVLink 2 / UDP, streaming mocap of its true pose.
+
+    On its own (`start()` / `async with`) it runs its own `Runner`; in a fleet the fleet's runner
+    drives it (sim_bridge.fleet). `spawn_ned_m` is where it starts (world NED, on the floor);
+    `scenario_delay_s` runs its scenario that much later (a fleet's stagger).
+    """
 
     def __init__(
         self,
@@ -116,11 +141,17 @@ class SimVehicle:
         scenario: Scenario | None = None,
         truth_log_path: str | Path | None = None,
         hand_address: str | None = None,
+        *,
+        spawn_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        scenario_delay_s: float = 0.0,
     ) -> None:
         self.config = config
         self.sysid = config.mavlink.sysid
         self.compid = config.mavlink.compid
-        self.sim = Simulation(config, scenario, mocap_sink=self._on_mocap_frame)
+        self.body_name = config.mocap.body_name
+        self.sim = Simulation(
+            config, scenario, mocap_sink=self._on_mocap_frame, spawn_ned_m=spawn_ned_m, scenario_delay_s=scenario_delay_s
+        )
         self.stats: dict[str, int] = dict.fromkeys(
             (
                 "messages_received",
@@ -150,15 +181,15 @@ class SimVehicle:
         self._intervals_s = {msg_id: self._default_interval_s(msg_id) for msg_id in STREAM_RATE_KEYS}
         self._next_send_s: dict[int, float] = {}
         self._conn: Any = None
-        self._mocap_sock: socket.socket | None = None
-        self._mocap_addr: tuple[str, int] | None = None
+        self._fast = False  # unsigned: frame the high-rate traffic with sim_bridge.mavfast
         self._hand_address = hand_address
         self._hand_sock: socket.socket | None = None
         self._hand_until_s: float | None = None  # sim time at which the hand force lapses
         # The mocap pose also served as a real system serves it (sim_bridge.mocap_servers:
         # QualisysServer, NatNetServer): set before start(); each gets every frame at its send time.
         self.pose_servers: list[Any] = []
-        self._tasks: list[asyncio.Task] = []
+        self._runner: Runner | None = None
+        self._own_runner: Runner | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0_s = 0.0
         self._unix0_s = 0.0
@@ -174,22 +205,46 @@ class SimVehicle:
             "PING": self._on_ping,
             "TIMESYNC": self._on_timesync,
         }
+        self._fast_handlers = {
+            mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_fast_set_attitude_target,
+            mavlink.MAVLINK_MSG_ID_ODOMETRY: self._on_fast_odometry,
+        }
+        self._senders = {
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._send_attitude_quaternion,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_local_position_ned,
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_extended_sys_state,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._send_home_position,
+        }
 
     # --- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
-        """Open the sockets and start the physics and telemetry tasks; t_sim = 0 now."""
-        self._loop = asyncio.get_running_loop()
-        self._mono0_s, self._unix0_s = time.monotonic(), time.time()
+        """Open the sockets and start its own runner (physics, telemetry, mocap); t_sim = 0 now."""
+        runner = Runner([self], self.pose_servers, self.config.mocap.address)
+        await runner.start()
+        self._own_runner = runner
+
+    async def stop(self) -> None:
+        """Stop its runner, close the sockets and the truth log (a fleet's vehicles: Fleet.stop)."""
+        if self._own_runner is not None:
+            runner, self._own_runner = self._own_runner, None
+            await runner.stop()
+
+    def _open(self, runner: Runner) -> None:
+        """Open this vehicle's sockets and truth log on the runner's loop and clock."""
+        self._runner = runner
+        self._loop = runner.loop
+        self._mono0_s, self._unix0_s = runner.mono0_s, runner.unix0_s
         if self._truth_log_path is not None:
             self._truth_log = TruthLog(self._truth_log_path, self._mono0_s)
             self.sim.truth_sink = self._truth_log.write
         self._conn = mavutil.mavlink_connection(self.config.mavlink.url, source_system=self.sysid, source_component=self.compid)
         if self.signing_key is not None:
             signing.setup(self._conn, self.signing_key, self.stats)
-        host, _, port = self.config.mocap.address.rpartition(":")
-        self._mocap_addr = (host, int(port))
-        self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._mocap_sock.setblocking(False)
+        self._fast = self.signing_key is None
         self._send_heartbeat()  # binds a udpout socket, so replies can reach us
         self._loop.add_reader(self._conn.port.fileno(), self._on_readable)
         if self._hand_address is not None:
@@ -198,30 +253,18 @@ class SimVehicle:
             self._hand_sock.setblocking(False)
             self._hand_sock.bind((host or "127.0.0.1", int(port)))
             self._loop.add_reader(self._hand_sock.fileno(), self._on_hand_readable)
-        for server in self.pose_servers:
-            await server.start(lambda: time.monotonic() - self._mono0_s)
-        now = self._loop.time()
+        self._start_streams(self._loop.time())
+
+    def _start_streams(self, now: float) -> None:
+        """Streams due from loop time `now` (the runner gives its vehicles one phase: one wake-up)."""
         self._next_send_s = dict.fromkeys(STREAM_RATE_KEYS, now)
         self._next_send_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = now + (self._intervals_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] or 0.0)
-        self._tasks = [asyncio.create_task(self._physics_task()), asyncio.create_task(self._telemetry_task())]
-        for task in self._tasks:
-            task.add_done_callback(self._report_task_failure)
 
-    async def stop(self) -> None:
-        """Stop the tasks, close the sockets and the truth log."""
-        for task in self._tasks:
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
-        self._tasks = []
+    def _close(self) -> None:
         if self._conn is not None:
             self._loop.remove_reader(self._conn.port.fileno())
             self._conn.close()
             self._conn = None
-        if self._mocap_sock is not None:
-            self._mocap_sock.close()
-            self._mocap_sock = None
-        for server in self.pose_servers:
-            await server.stop()
         if self._hand_sock is not None:
             self._loop.remove_reader(self._hand_sock.fileno())
             self._hand_sock.close()
@@ -230,12 +273,7 @@ class SimVehicle:
             self._truth_log.close()
             self._truth_log = None
             self.sim.truth_sink = None
-
-    @staticmethod
-    def _report_task_failure(task: asyncio.Task) -> None:
-        # A dead physics or telemetry task would freeze the vehicle silently: say so loudly.
-        if not task.cancelled() and task.exception() is not None:
-            log.error("sim-vehicle task %s failed", task.get_coro().__name__, exc_info=task.exception())
+        self._runner = None
 
     async def __aenter__(self) -> SimVehicle:
         await self.start()
@@ -282,34 +320,22 @@ class SimVehicle:
     # --- time ---------------------------------------------------------------------------------
     def _sync(self) -> None:
         """Bring the simulation up to the wall clock (letting go of a lapsed hand force on time)."""
-        t_s = time.monotonic() - self._mono0_s
+        self._sync_to(time.monotonic() - self._mono0_s)
+
+    def _sync_to(self, t_s: float) -> None:
         if self._hand_until_s is not None and self._hand_until_s <= t_s:
             self.sim.advance_to(self._hand_until_s)
             self.sim.set_manual_force((0.0, 0.0, 0.0))
             self._hand_until_s = None
         self.sim.advance_to(t_s)
 
-    async def _physics_task(self) -> None:
-        while True:
-            self._sync()
-            await asyncio.sleep(PHYSICS_TASK_PERIOD_S)
-
     # --- mocap --------------------------------------------------------------------------------
     def _on_mocap_frame(self, frame: MocapFrame) -> None:
-        delay_s = self._mono0_s + frame.send_t_s - time.monotonic()
-        self._loop.call_at(self._loop.time() + delay_s, self._send_mocap, frame)
+        if self._runner is not None:
+            self._runner.on_mocap_frame(self, frame)
 
-    def _send_mocap(self, frame: MocapFrame) -> None:
-        if self._mocap_sock is None:
-            return
-        for server in self.pose_servers:
-            server.publish(frame)
-        datagram = pack_mocap_datagram(frame, self._unix0_s + frame.capture_t_s, self.config.mocap.body_name)
-        try:
-            self._mocap_sock.sendto(datagram, self._mocap_addr)
-            self.stats["mocap_sent"] += 1
-        except OSError:
-            self.stats["mocap_send_errors"] += 1  # nobody listening yet is normal for a mocap system
+    def _mocap_datagram(self, frame: MocapFrame) -> bytes:
+        return pack_mocap_datagram(frame, self._unix0_s + frame.capture_t_s, self.body_name)
 
     # --- receiving ----------------------------------------------------------------------------
     def _on_readable(self) -> None:
@@ -326,6 +352,11 @@ class SimVehicle:
 
     def _on_datagram(self, data: bytes, addr: Any) -> None:
         """Parse one datagram on its own: bad bytes count once in bad_packets, whatever their number."""
+        if self._fast:
+            decoded = _RX.decode(data)
+            if decoded is not None:
+                self._on_fast_datagram(decoded, addr)
+                return
         self.stats["datagrams"] += 1
         try:
             msgs = self._conn.mav.parse_buffer(data) or []
@@ -351,9 +382,26 @@ class SimVehicle:
             self.stats["bad_packets"] += 1
         if not passed:
             self.stats["rejected_datagrams"] += 1
-        elif self._conn.udp_server:  # udpin: answer whoever sent a valid frame (pymavlink's clients)
+        else:
+            self._note_client(addr)
+
+    def _note_client(self, addr: Any) -> None:
+        if self._conn.udp_server:  # udpin: answer whoever sent a valid frame (pymavlink's clients)
             self._conn.clients.add(addr)
             self._conn.clients_last_alive[addr] = time.time()
+
+    def _on_fast_datagram(self, decoded: tuple[int, int, int, tuple], addr: Any) -> None:
+        """What _on_datagram does for one valid unsigned frame, decoded by sim_bridge.mavfast."""
+        self.stats["datagrams"] += 1
+        msg_id, src_system, src_component, values = decoded
+        if not (src_system == self.sysid and src_component == self.compid):  # else our own, looped back
+            self.stats["messages_received"] += 1
+            try:
+                self._fast_handlers[msg_id](values)
+            except Exception:
+                self.stats["handler_errors"] += 1
+                log.exception("error handling message %d %s", msg_id, values)
+        self._note_client(addr)
 
     def _discard_partial_frame(self) -> bool:
         """Drop the bytes of an unfinished frame left by a datagram; True if there were any.
@@ -383,9 +431,12 @@ class SimVehicle:
             handler(msg)
 
     def _targets_me(self, msg: Any, any_system: bool = False, any_component: bool = False) -> bool:
-        system_ok = msg.target_system == self.sysid or (any_system and msg.target_system == 0)
-        component_ok = any_component or msg.target_component in (self.compid, 0)
-        if msg.target_system not in (0, self.sysid):
+        return self._targets(msg.target_system, msg.target_component, any_system, any_component)
+
+    def _targets(self, target_system: int, target_component: int, any_system: bool = False, any_component: bool = False) -> bool:
+        system_ok = target_system == self.sysid or (any_system and target_system == 0)
+        component_ok = any_component or target_component in (self.compid, 0)
+        if target_system not in (0, self.sysid):
             self.stats["foreign_sysid_packets"] += 1
         return system_ok and component_ok
 
@@ -393,27 +444,40 @@ class SimVehicle:
         self.stats["gcs_heartbeats"] += 1
 
     def _on_set_attitude_target(self, msg: Any) -> None:
-        if not self._targets_me(msg, any_system=True):
+        self._setpoint(
+            msg.target_system, msg.target_component, msg.type_mask,
+            msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust,
+        )  # fmt: skip
+
+    def _on_fast_set_attitude_target(self, v: tuple) -> None:
+        # wire order: time_boot_ms, q[4], body_roll_rate, body_pitch_rate, body_yaw_rate, thrust,
+        # target_system, target_component, type_mask
+        self._setpoint(v[9], v[10], v[11], v[5], v[6], v[7], v[8])
+
+    def _setpoint(self, target_system: int, target_component: int, mask: int, roll: float, pitch: float, yaw: float, thrust: float) -> None:
+        if not self._targets(target_system, target_component, any_system=True):
             return
         self.stats["setpoints_received"] += 1
-        mask = msg.type_mask
         # Bits 1/2/4 ignore a body rate, 64 the thrust; the attitude quaternion is not flown.
         rates = (
-            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE else msg.body_roll_rate,
-            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE else msg.body_pitch_rate,
-            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE else msg.body_yaw_rate,
+            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE else roll,
+            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE else pitch,
+            0.0 if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE else yaw,
         )
-        thrust = None if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else msg.thrust
-        self.sim.on_setpoint(thrust, rates)
+        self.sim.on_setpoint(None if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else thrust, rates)
 
     def _on_odometry(self, msg: Any) -> None:
+        self._vision(msg.frame_id, (msg.x, msg.y, msg.z), tuple(msg.q), msg.estimator_type)
+
+    def _on_fast_odometry(self, v: tuple) -> None:
+        # wire order: time_usec, x, y, z, q[4], vx, vy, vz, rates[3], pose_covariance[21],
+        # velocity_covariance[21], frame_id, child_frame_id, reset_counter, estimator_type, quality
+        self._vision(v[56], (v[1], v[2], v[3]), (v[4], v[5], v[6], v[7]), v[59])
+
+    def _vision(self, frame_id: int, position: tuple, quat: tuple, estimator_type: int) -> None:
         self.stats["odometry_received"] += 1
         self.external_vision = ExternalVision(
-            t_sim_s=self.sim.t_s,
-            frame_id=msg.frame_id,
-            position_ned_m=(msg.x, msg.y, msg.z),
-            quat_wxyz=tuple(msg.q),
-            estimator_type=msg.estimator_type,
+            t_sim_s=self.sim.t_s, frame_id=frame_id, position_ned_m=position, quat_wxyz=quat, estimator_type=estimator_type
         )
 
     def _on_ping(self, msg: Any) -> None:
@@ -519,34 +583,25 @@ class SimVehicle:
         self._conn.mav.statustext_send(severity, text.encode()[:50])
 
     # --- sending ------------------------------------------------------------------------------
-    async def _telemetry_task(self) -> None:
-        while True:
-            self._sync()
-            now = self._loop.time()
-            wake = now + MAX_TELEMETRY_SLEEP_S
-            for msg_id, interval_s in self._intervals_s.items():
-                if interval_s is None:
-                    continue
-                if now >= self._next_send_s[msg_id]:
-                    self._send_message(msg_id)
-                    # Keep the phase (no drift), but never try to catch up a backlog.
-                    self._next_send_s[msg_id] = max(self._next_send_s[msg_id] + interval_s, now)
-                wake = min(wake, self._next_send_s[msg_id])
-            await asyncio.sleep(max(wake - self._loop.time(), 0.0))
+    def _send_due(self, now: float) -> float:
+        """Send the streams that are due at loop time `now`; return when the next one is."""
+        wake = now + MAX_TELEMETRY_SLEEP_S
+        next_send = self._next_send_s
+        for msg_id, interval_s in self._intervals_s.items():
+            if interval_s is None:
+                continue
+            due_s = next_send[msg_id]
+            if now >= due_s:
+                self._senders[msg_id]()
+                # Keep the phase (no drift), but never try to catch up a backlog.
+                due_s = next_send[msg_id] = max(due_s + interval_s, now)
+            if due_s < wake:
+                wake = due_s
+        return wake
 
     def _send_message(self, msg_id: int) -> bool:
         """Send one message by id; False if this vehicle does not have it."""
-        senders = {
-            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
-            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
-            mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._send_attitude_quaternion,
-            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_local_position_ned,
-            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_extended_sys_state,
-            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
-            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
-            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._send_home_position,
-        }
-        sender = senders.get(msg_id)
+        sender = self._senders.get(msg_id)
         if sender is None:
             return False
         sender()
@@ -560,31 +615,58 @@ class SimVehicle:
         base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if autopilot.armed:
             base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self._fast:
+            _TX_HEARTBEAT.send(
+                self._conn, autopilot.custom_mode, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode,
+                autopilot.system_status, MAVLINK_VERSION_BYTE,
+            )  # fmt: skip
+            return
         self._conn.mav.heartbeat_send(
             mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode, autopilot.custom_mode, autopilot.system_status
         )
 
     def _send_attitude(self) -> None:
-        # The EKF's attitude and bias-corrected rates: the true ones here.
-        yaw, pitch, roll = self.sim.quad.attitude.as_euler("ZYX")
-        p, q, r = self.sim.quad.rate_frd_rad_s
-        self._conn.mav.attitude_send(self._time_boot_ms(), roll, pitch, yaw, p, q, r)
+        # The EKF's attitude and bias-corrected rates: the true ones here (Euler ZYX from R).
+        quad = self.sim.quad
+        r = quad._r
+        yaw = math.atan2(r[3], r[0])
+        pitch = -math.asin(min(max(r[6], -1.0), 1.0))
+        roll = math.atan2(r[7], r[8])
+        p, q, rr = quad._w
+        if self._fast:
+            _TX_ATTITUDE.send(self._conn, self._time_boot_ms(), roll, pitch, yaw, p, q, rr)
+            return
+        self._conn.mav.attitude_send(self._time_boot_ms(), roll, pitch, yaw, p, q, rr)
 
     def _send_attitude_quaternion(self) -> None:
-        x, y, z, w = self.sim.quad.attitude.as_quat(canonical=True)
-        p, q, r = self.sim.quad.rate_frd_rad_s
+        quad = self.sim.quad
+        w, x, y, z = quat_wxyz_from_matrix(quad._r)
+        p, q, r = quad._w
+        if self._fast:
+            _TX_ATTITUDE_QUATERNION.send(self._conn, self._time_boot_ms(), w, x, y, z, p, q, r, 0.0, 0.0, 0.0, 0.0)
+            return
         self._conn.mav.attitude_quaternion_send(self._time_boot_ms(), w, x, y, z, p, q, r)
 
     def _send_local_position_ned(self) -> None:
-        x, y, z = self.sim.quad.position_ned_m
-        vx, vy, vz = self.sim.quad.velocity_ned_m_s
+        quad = self.sim.quad
+        x, y, z = quad._p
+        vx, vy, vz = quad._v
+        if self._fast:
+            _TX_LOCAL_POSITION_NED.send(self._conn, self._time_boot_ms(), x, y, z, vx, vy, vz)
+            return
         self._conn.mav.local_position_ned_send(self._time_boot_ms(), x, y, z, vx, vy, vz)
 
     def _send_extended_sys_state(self) -> None:
         # PX4 reports vtol_state UNDEFINED for a vehicle that is not a VTOL.
+        if self._fast:
+            _TX_EXTENDED_SYS_STATE.send(self._conn, mavlink.MAV_VTOL_STATE_UNDEFINED, self.sim.autopilot.landed_state)
+            return
         self._conn.mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, self.sim.autopilot.landed_state)
 
     def _send_sys_status(self) -> None:
+        if self._fast:  # wire order: the u32s, load, voltage, current, drop rate, errors x5, remaining, extensions
+            _TX_SYS_STATUS.send(self._conn, SENSORS, SENSORS, SENSORS, 250, 16200, -1, 0, 0, 0, 0, 0, 0, -1, 0, 0, 0)
+            return
         self._conn.mav.sys_status_send(SENSORS, SENSORS, SENSORS, 250, 16200, -1, -1, 0, 0, 0, 0, 0, 0)
 
     def _send_autopilot_version(self) -> None:
@@ -593,6 +675,163 @@ class SimVehicle:
         )
 
     def _send_home_position(self) -> None:
+        x, y, z = self.sim.spawn_ned_m
         self._conn.mav.home_position_send(
-            HOME_LAT_DEG_E7, HOME_LON_DEG_E7, HOME_ALT_MM, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0
+            HOME_LAT_DEG_E7, HOME_LON_DEG_E7, HOME_ALT_MM, x, y, z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0
         )
+
+
+class Runner:
+    """Drives vehicles on one event loop and one clock (t_sim = 0 at `start()`).
+
+    One physics task, one telemetry scheduler and one mocap clock for all of them, so a fleet costs
+    its physics and its traffic, not N sets of timers. The mocap frames of all vehicles go out on
+    one socket to `mocap_address` (one stream, as a real system's), one datagram per body, and the
+    pose servers get one frame with every body at each capture instant.
+    """
+
+    def __init__(self, vehicles: list[SimVehicle], pose_servers: list[Any], mocap_address: str) -> None:
+        self.vehicles = list(vehicles)
+        self.pose_servers = pose_servers
+        self.mocap_address = mocap_address
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.mono0_s = 0.0
+        self.unix0_s = 0.0
+        self._mocap_sock: socket.socket | None = None
+        self._mocap_addr: tuple[str, int] | None = None
+        self._index = {id(v): i for i, v in enumerate(self.vehicles)}
+        self._pending: dict[float, list] = {}  # capture time -> [send time, [(vehicle, frame), ...]]
+        self._mocap_timer: asyncio.TimerHandle | None = None
+        self._tasks: list[asyncio.Task] = []
+        self._opened: list[SimVehicle] = []
+
+    def sim_clock(self) -> float:
+        """Simulation time of the wall clock now."""
+        return time.monotonic() - self.mono0_s
+
+    async def start(self) -> None:
+        self.loop = asyncio.get_running_loop()
+        self.mono0_s, self.unix0_s = time.monotonic(), time.time()
+        try:
+            host, _, port = self.mocap_address.rpartition(":")
+            self._mocap_addr = (host, int(port))
+            self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._mocap_sock.setblocking(False)
+            for vehicle in self.vehicles:
+                self._opened.append(vehicle)
+                vehicle._open(self)
+            for server in self.pose_servers:
+                await server.start(self.sim_clock)
+        except BaseException:
+            await self.stop()
+            raise
+        now = self.loop.time()
+        for vehicle in self.vehicles:
+            vehicle._start_streams(now)
+        self._tasks = [asyncio.create_task(self._physics_task()), asyncio.create_task(self._telemetry_task())]
+        for task in self._tasks:
+            task.add_done_callback(self._report_task_failure)
+        self._schedule_mocap()
+
+    async def stop(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks = []
+        if self._mocap_timer is not None:
+            self._mocap_timer.cancel()
+            self._mocap_timer = None
+        self._pending.clear()
+        for vehicle in self._opened:
+            vehicle._close()
+        self._opened = []
+        if self._mocap_sock is not None:
+            self._mocap_sock.close()
+            self._mocap_sock = None
+        for server in self.pose_servers:
+            await server.stop()
+
+    @staticmethod
+    def _report_task_failure(task: asyncio.Task) -> None:
+        # A dead physics or telemetry task would freeze the vehicles silently: say so loudly.
+        if not task.cancelled() and task.exception() is not None:
+            log.error("sim-vehicle task %s failed", task.get_coro().__name__, exc_info=task.exception())
+
+    def sync_all(self) -> None:
+        """Bring every vehicle up to the wall clock."""
+        t_s = time.monotonic() - self.mono0_s
+        for vehicle in self.vehicles:
+            vehicle._sync_to(t_s)
+
+    async def _physics_task(self) -> None:
+        while True:
+            self.sync_all()
+            await asyncio.sleep(PHYSICS_TASK_PERIOD_S)
+
+    async def _telemetry_task(self) -> None:
+        loop = self.loop
+        while True:
+            self.sync_all()
+            now = loop.time()
+            wake = now + MAX_TELEMETRY_SLEEP_S
+            for vehicle in self.vehicles:
+                if vehicle._conn is not None:
+                    wake = min(wake, vehicle._send_due(now))
+            await asyncio.sleep(max(wake - loop.time(), 0.0))
+
+    # --- mocap --------------------------------------------------------------------------------
+    def on_mocap_frame(self, vehicle: SimVehicle, frame: MocapFrame) -> None:
+        batch = self._pending.get(frame.capture_t_s)
+        if batch is None:
+            batch = self._pending[frame.capture_t_s] = [frame.send_t_s, []]
+        batch[1].append((vehicle, frame))
+
+    def _schedule_mocap(self, min_delay_s: float = 0.0) -> None:
+        """Wake at the next frame's send time: a pending one's, or the next capture's + latency."""
+        next_s = min((v.sim.mocap.next_capture_s + v.config.mocap.latency_s for v in self.vehicles), default=None)
+        for send_s, _ in self._pending.values():
+            if next_s is None or send_s < next_s:
+                next_s = send_s
+        if next_s is None:
+            return
+        delay_s = max(self.mono0_s + next_s - time.monotonic(), min_delay_s)
+        self._mocap_timer = self.loop.call_at(self.loop.time() + delay_s, self._mocap_tick)
+
+    def _mocap_tick(self) -> None:
+        self._mocap_timer = None
+        sent = False
+        try:
+            self.sync_all()  # captures every frame whose send time has come
+            now_s = time.monotonic() - self.mono0_s
+            for capture_s in sorted(self._pending):
+                send_s, frames = self._pending[capture_s]
+                if send_s <= now_s + 1e-6:
+                    del self._pending[capture_s]
+                    self._send_mocap(frames)
+                    sent = True
+        finally:
+            if self._mocap_sock is not None:
+                # Woken before the frame existed (a zero latency, within half a physics step): retry
+                # shortly rather than at once.
+                self._schedule_mocap(0.0 if sent else 0.0002)
+
+    def _send_mocap(self, frames: list[tuple[SimVehicle, MocapFrame]]) -> None:
+        if self._mocap_sock is None:
+            return
+        if self.pose_servers:
+            by_vehicle: list[MocapFrame | None] = [None] * len(self.vehicles)
+            for vehicle, frame in frames:
+                by_vehicle[self._index[id(vehicle)]] = frame
+            for server in self.pose_servers:
+                if len(by_vehicle) > 1:
+                    server.publish_frames(by_vehicle)
+                elif by_vehicle[0] is not None:
+                    server.publish(by_vehicle[0])
+        frames.sort(key=lambda vf: self._index[id(vf[0])])
+        for vehicle, frame in frames:
+            datagram = vehicle._mocap_datagram(frame)
+            try:
+                self._mocap_sock.sendto(datagram, self._mocap_addr)
+                vehicle.stats["mocap_sent"] += 1
+            except OSError:
+                vehicle.stats["mocap_send_errors"] += 1  # nobody listening yet is normal for a mocap system
