@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 
 # The physics task is a backstop: the mocap clock, the telemetry scheduler and every input already
 # bring the vehicles up to the wall clock before they act.
-PHYSICS_TASK_PERIOD_S = 0.01
+PHYSICS_TASK_PERIOD_S = 0.02
 # The "hand" port: each datagram is one world-NED force `<3d` (N), held this long unless renewed,
 # so a client that repeats it while a key is held pushes, and one that stops sending lets go.
 HAND_DATAGRAM = struct.Struct("<3d")
