@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import json
 import math
 import os
 import random
+import re
 import socket
 import struct
 import subprocess
@@ -115,15 +117,20 @@ def test_three_of_a_fleet_of_four_answer_on_their_ports_with_their_ids_bodies_an
     mocap_port = mocap_socket.getsockname()[1]
     proc = subprocess.Popen(
         [*SIM, "--count", "3", "--first", "2", "--fleet-size", "4", "--mavlink", f"udpout:127.0.0.1:{base}",
-         "--mocap", f"127.0.0.1:{mocap_port}", "--duration", "8"],
+         "--mocap", f"127.0.0.1:{mocap_port}", "--duration", "8", "--json-stats", "--natnet", "127.0.0.1:0"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
     )  # fmt: skip
     try:
         ready = proc.stdout.readline()
-        assert ready == (
-            f"sim-vehicle ready: count=3 first=2 fleet=4 sysids=2-4 mavlink=udpout:127.0.0.1:{base + 1}(+k-2) "
-            f"mocap=udp://127.0.0.1:{mocap_port} bodies=quad2..quad4 scenario=none\n"
-        )
+        assert re.fullmatch(
+            rf"sim-vehicle ready: count=3 first=2 fleet=4 sysids=2-4 mavlink=udpout:127\.0\.0\.1:{base + 1}\(\+k-2\) "
+            rf"mocap=udp://127\.0\.0\.1:{mocap_port} bodies=quad2\.\.quad4 scenario=none natnet=udp://127\.0\.0\.1:\d+\n",
+            ready,
+        ), ready
+        stats = [json.loads(proc.stdout.readline()) for _ in range(3)]  # one object per vehicle
+        assert [(s["sysid"], s["body"], s["position_ned_m"][:2]) for s in stats] == [
+            (2, "quad2", [-0.5, 0.5]), (3, "quad3", [0.5, -0.5]), (4, "quad4", [0.5, 0.5])
+        ]  # fmt: skip
         grid = {2: (-0.5, 0.5), 3: (0.5, -0.5), 4: (0.5, 0.5)}
         for k, conn in zip((2, 3, 4), conns):
             hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3.0)
