@@ -105,7 +105,7 @@ def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
         daemon.send_signal(signal.SIGUSR2)  # the measurement is over: stop the motors where they are
         time.sleep(0.5)
         daemon.send_signal(signal.SIGINT)
-        daemon.wait(30)
+        daemon.communicate(timeout=30)
         return _figures(out, n, mocap_rate_hz, t0, t1, (cpu1 - cpu0) / (t1 - t0), sim_cpu, len(sims))
     finally:
         _stop([daemon] if daemon else [], sims)

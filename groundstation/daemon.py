@@ -3,7 +3,8 @@ vehicle, or every vehicle of `[[vehicles]]` (`--vehicles N`) at once.
 
 SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disarm), and so does
 SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resume).
-With `json_status` it prints one status object per line, once a second.
+With `json_status` it prints one status object per line, once a second. Neither the status lines
+(stdout) nor the event lines (stderr) can block the control loop (`lines.LineWriter`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 
 from groundstation.config import Config
 from groundstation.fleet import Fleet, build
+from groundstation.lines import LineWriter
 from groundstation.runtime import FlightError
 
 
@@ -32,13 +34,26 @@ class DaemonOptions:
     log_stem: str | None = None
 
 
-def _print_event(t: float, text: str) -> None:
-    print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
-
-
 async def run(cfg: Config, opts: DaemonOptions) -> int:
     """Fly until the duration ends or a signal arrives; returns the process exit code."""
-    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, opts.log_stem, _print_event)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    out, err = LineWriter(sys.stdout.fileno()), LineWriter(sys.stderr.fileno())
+
+    def _print_event(t: float, text: str) -> None:
+        err.line(f"[{time.strftime('%H:%M:%S')}] {text}")
+
+    try:
+        return await _fly(cfg, opts, out, _print_event)
+    finally:
+        if out.dropped or err.dropped:
+            _print_event(0, f"{out.dropped} status and {err.dropped} event lines dropped: nobody was reading them")
+        out.close()
+        err.close()
+
+
+async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
+    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, opts.log_stem, say)
     stop = asyncio.Event()
     signals = {"count": 0}
     loop = asyncio.get_running_loop()
@@ -46,7 +61,7 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
     def on_signal(signame: str) -> None:
         signals["count"] += 1
         if signals["count"] == 1:
-            _print_event(0, f"{signame}: landing (press Ctrl-C again to KILL)")
+            say(0, f"{signame}: landing (press Ctrl-C again to KILL)")
             stop.set()
         else:
             asyncio.ensure_future(fleet.kill())
@@ -55,7 +70,7 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
         loop.add_signal_handler(sig, on_signal, sig.name)
     loop.add_signal_handler(signal.SIGUSR1, lambda: asyncio.ensure_future(fleet.resume()))
     loop.add_signal_handler(signal.SIGUSR2, lambda: asyncio.ensure_future(fleet.kill()))
-    status_task = asyncio.create_task(_status_printer(fleet, opts.json_status))
+    status_task = asyncio.create_task(_status_printer(fleet, opts.json_status, out))
     code = 0
     try:
         await fleet.start()
@@ -65,7 +80,7 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
         deadline = None if opts.duration_s is None else time.monotonic() + opts.duration_s
         while not stop.is_set():
             if deadline is not None and time.monotonic() >= deadline:
-                _print_event(0, f"duration {opts.duration_s:.0f} s over: landing")
+                say(0, f"duration {opts.duration_s:.0f} s over: landing")
                 break
             if opts.takeoff and fleet.all_landed:
                 break  # landed by themselves (failsafe, kill, vehicle)
@@ -73,7 +88,7 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
         if not await fleet.land():
             code = 1
     except (TimeoutError, FlightError) as exc:
-        _print_event(0, f"error: {exc}")
+        say(0, f"error: {exc}")
         await fleet.land(timeout_s=15.0)
         code = 1
     finally:
@@ -82,11 +97,11 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
             loop.remove_signal_handler(sig)
         await fleet.close()
     for path in fleet.log_paths:
-        _print_event(0, f"flight log: {path}")
+        say(0, f"flight log: {path}")
     return code
 
 
-async def _status_printer(fleet: Fleet, as_json: bool) -> None:
+async def _status_printer(fleet: Fleet, as_json: bool, out: LineWriter) -> None:
     """Once a second, per vehicle: one JSON object (with `tick_latency_ms` over that second) or one line."""
     while True:
         await asyncio.sleep(1.0)
@@ -94,10 +109,10 @@ async def _status_printer(fleet: Fleet, as_json: bool) -> None:
             snap = rt.snapshot()
             snap["tick_latency_ms"] = rt.latency.take()
             if as_json:
-                print(json.dumps(snap), flush=True)
+                out.line(json.dumps(snap))
                 continue
             p, f = snap["position"], snap["f_hat_norm_n"]
             who = f"v{snap['sysid']:<3} " if len(fleet) > 1 else ""
-            print(f"{who}{snap['mode']:<12} {snap['flight_mode']:<12} armed={int(snap['armed'])} "
-                  f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) m  |f|={f:.2f} N "
-                  f"(threshold {snap['threshold_n']:.2f})  mocap {snap['mocap_rate_hz']:.0f} Hz", flush=True)
+            out.line(f"{who}{snap['mode']:<12} {snap['flight_mode']:<12} armed={int(snap['armed'])} "
+                     f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) m  |f|={f:.2f} N "
+                     f"(threshold {snap['threshold_n']:.2f})  mocap {snap['mocap_rate_hz']:.0f} Hz")

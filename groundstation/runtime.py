@@ -1,7 +1,9 @@
 """Asyncio wiring: mocap adapter → ControlLoop.step → vehicle link, plus the flight sequence.
 
-Every mocap frame drives one tick as soon as it arrives; a watchdog ticks at the controller rate
-when frames stop, so the setpoint stream PX4 needs for OFFBOARD never pauses. Everything the faces
+Every mocap frame drives one tick as soon as it arrives; a watchdog timer, re-armed by every tick,
+ticks at the controller rate when frames stop, so the setpoint stream PX4 needs for OFFBOARD never
+pauses (a timer rather than a polling task: with a fleet, N tasks waking at 100 Hz would cost more
+than the ticks they guard). Everything the faces
 (daemon, TUI) show comes from `Runtime.snapshot()`.
 """
 
@@ -62,7 +64,9 @@ class Runtime:
         self.log = log
         self.on_event = on_event
         self._tasks: list[asyncio.Task] = []
-        self._last_tick_s = -math.inf
+        self._watchdog: asyncio.TimerHandle | None = None
+        self._guarding = False  # from the end of start() to close(): the watchdog keeps the stream up
+        self._watchdog_period_s = 1.0 / cfg.controller.rate_hz
         self._first_pose = asyncio.Event()
         self._landed = asyncio.Event()
         self._asked_px4_land = False
@@ -83,9 +87,13 @@ class Runtime:
             self.link.status.hover_thrust_param = hover
         else:
             self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
-        self._tasks.append(asyncio.create_task(self._watchdog_task()))
+        self._guarding = True
+        self._arm_watchdog(1.5 * self._watchdog_period_s)
 
     async def close(self) -> None:
+        self._guarding = False
+        if self._watchdog is not None:
+            self._watchdog.cancel()
         for task in self._tasks:
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -169,12 +177,14 @@ class Runtime:
                 self.link.send_pose(pose)
             self._first_pose.set()
 
-    async def _watchdog_task(self) -> None:
-        period = 1.0 / self.cfg.controller.rate_hz
-        while True:
-            await asyncio.sleep(period)
-            if time.monotonic() - self._last_tick_s > 1.5 * period:
-                self._tick(None)
+    def _arm_watchdog(self, delay_s: float) -> None:
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+        self._watchdog = asyncio.get_running_loop().call_later(delay_s, self._on_watchdog)
+
+    def _on_watchdog(self) -> None:
+        self._watchdog = None
+        self._tick(None)
 
     def _tick(self, pose) -> None:
         now = time.monotonic()
@@ -185,7 +195,8 @@ class Runtime:
         if pose is not None:
             latency_s = time.monotonic() - pose.received_s
             self.latency.add(latency_s)
-        self._last_tick_s = now
+        if self._guarding:
+            self._arm_watchdog(self._watchdog_period_s if pose is None else 1.5 * self._watchdog_period_s)
         self.ticks += 1
         if self.log is not None:
             self.log.record(self.loop.status(now), self.link.status, latency_s)

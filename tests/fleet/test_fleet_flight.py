@@ -54,7 +54,8 @@ def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp
     positions = np.array([seen[k]["position"][:2] for k in range(1, N + 1)])
     assert np.linalg.norm(positions - [[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [0.5, 0.5]], axis=1).max() < 0.05
     assert all(s["mocap"]["rate_hz"] > 90 for s in seen.values())
-    assert daemon.wait(60) == 0
+    daemon.communicate(timeout=60)  # reads its status lines to the end
+    assert daemon.returncode == 0
     procs.close()  # the simulator writes its truth logs out
 
     cfg = load()
@@ -109,7 +110,8 @@ def test_two_vehicles_on_one_shared_link_each_obey_their_own_sysid(procs, tmp_pa
         link = status["link"]
         assert link["heartbeats"] >= 3 and link["foreign"] > 100 and link["bad_data"] == 0
         assert status["position"][2] == pytest.approx(-1.0, abs=0.05)
-    assert daemon.wait(40) == 0
+    daemon.communicate(timeout=40)
+    assert daemon.returncode == 0
     procs.close()  # the simulators write their truth logs out
     for sysid in (1, 2):
         truth = report.read_truth(tmp_path / f"truth{sysid}.csv")
