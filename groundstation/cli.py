@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--mocap", metavar="KIND[:ADDR]", help="pose source (with --sim: the simulated vehicle's)")
     u.add_argument("--hand-force", type=float, default=1.5, metavar="N",
                    help="with --sim: the push of the arrow / PgUp / PgDn keys, N (default 1.5)")
+    u.add_argument("--vehicles", type=int, metavar="N",
+                   help="fly N vehicles numbered k = 1..N (sysid k, mocap body quad<k>, [link] url port + k - 1), "
+                        "shown as a table; with --sim: one sim-vehicle --count N")
 
     k = sub.add_parser("keygen", help="create a MAVLink 2 signing key file (32 random bytes, mode 0600)")
     k.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
@@ -142,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             from groundstation.tui import app as tui
 
             opts = tui.TuiOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap,
-                                  hand_force_n=args.hand_force)
+                                  hand_force_n=args.hand_force, vehicles=args.vehicles)
             return tui.main(cfg, opts, sim=args.sim, scenario=args.scenario)
         if args.command == "demo":
             from groundstation import demo

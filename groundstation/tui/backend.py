@@ -1,17 +1,24 @@
-"""The ground station behind the screen: the daemon's `Runtime`, on its own thread and event loop.
+"""The ground station behind the screen: the daemon's runtimes (one per vehicle), on their own thread
+and event loop.
 
-The UI thread never touches the runtime's objects. It reads `Frame`s that a publisher task on the
-runtime's loop builds (`frame_from_runtime`) and hands over through a deque, and it drives the
-runtime only through `asyncio.run_coroutine_threadsafe` (take-off, land, kill: they await acks) and
-`loop.call_soon_threadsafe` (hold, admittance on/off, new M/D/K, threshold/dwell: immediate calls of
-the `ControlLoop`). Screen refreshes therefore cost the control loop nothing but the GIL they hold.
-Events (the runtime's `on_event`, acks and STATUSTEXTs from the link) come over another deque.
+The runtimes are built by `groundstation.fleet.build`, the daemon's wiring: one `Runtime` per vehicle
+of the config (`Config.fleet()`), the mocap stream shared and demultiplexed by body. The UI thread
+never touches their objects. It reads frame sets (one `Frame` per vehicle, in fleet order) that a
+publisher task on the runtimes' loop builds (`frame_from_runtime`) and hands over through a deque,
+and it drives them only through `asyncio.run_coroutine_threadsafe` (take-off, land, kill, resume:
+they await acks; they act on every vehicle) and `loop.call_soon_threadsafe` (hold, admittance
+on/off, new M/D/K, threshold/dwell: immediate calls of one vehicle's `ControlLoop`). Screen refreshes
+therefore cost the control loops nothing but the GIL they hold. Events (the runtimes' `on_event`,
+acks and STATUSTEXTs from the links; "v<sysid>: " in front when there are several) come over
+another deque.
 """
 
 from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import ctypes
+import re
 import threading
 import time
 from collections import deque
@@ -19,7 +26,6 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from groundstation.config import Config
-from groundstation.flightlog import FlightLog
 from groundstation.tui.frame import Frame, frame_from_runtime
 from groundstation.types import Mode
 
@@ -27,6 +33,7 @@ PUBLISH_HZ = 20.0
 SETPOINT_RATE_WINDOW_S = 1.0
 STOP_TIMEOUT_S = 10.0
 WARN, INFO, CMD, ACK = "warning", "info", "command", "ack"
+_VEHICLE_PREFIX = re.compile(r"^v\d+: ")
 
 
 @dataclass(frozen=True)
@@ -34,6 +41,36 @@ class Event:
     t: float  # monotonic
     text: str
     kind: str = INFO  # info | command | ack | warning
+
+
+def single_threaded_blas() -> list[str]:
+    """Limit every OpenBLAS loaded in this process to one thread; the libraries it limited.
+
+    Each BLAS call of the estimators (small matrices, from the runtimes' thread) wakes OpenBLAS's
+    worker threads, which then spin-wait for the next call: at 100 Hz they never sleep, and take a
+    core (measured: 40–100 % of one, in a process whose control loop and UI need well under one).
+    Small matrices gain nothing from threads. `OPENBLAS_NUM_THREADS=1` does the same, but only
+    before numpy is imported."""
+    limited = []
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = sorted({line.split()[-1] for line in maps if "openblas" in line.rsplit("/", 1)[-1]})
+    except OSError:
+        return limited
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                     "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn.argtypes, fn.restype = [ctypes.c_int], None
+                fn(1)
+                limited.append(path)
+                break
+    return limited
 
 
 def _classify(text: str) -> str:
@@ -44,15 +81,18 @@ def _classify(text: str) -> str:
 
 
 class RuntimeThread:
-    """Owns a `Runtime` on a dedicated thread. `runtime_factory(on_event) -> Runtime` is called there."""
+    """Owns a fleet of `Runtime`s on a dedicated thread. `fleet_factory(on_event) -> Fleet` (see
+    `fleet_factory`) is called there; `cfg`'s fleet (`Config.fleet()`) says how many vehicles."""
 
-    def __init__(self, cfg: Config, runtime_factory: Callable[..., Any], publish_hz: float = PUBLISH_HZ):
+    def __init__(self, cfg: Config, fleet_factory: Callable[..., Any], publish_hz: float = PUBLISH_HZ):
         self.cfg = cfg
-        self._factory = runtime_factory
+        self.cfgs: list[Config] = cfg.fleet()  # each vehicle's config in force (edits change them)
+        self._factory = fleet_factory
         self._period = 1.0 / publish_hz
-        self.frames: deque[Frame] = deque(maxlen=256)  # runtime thread appends, UI thread pops
+        self.publish_hz = publish_hz
+        self.frames: deque[tuple[Frame, ...]] = deque(maxlen=256)  # runtime thread appends, UI thread pops
         self.events: deque[Event] = deque(maxlen=2000)
-        self.rt: Any = None
+        self.fleet: Any = None
         self.loop: asyncio.AbstractEventLoop | None = None
         self.started = threading.Event()  # set when start() finished (or failed: see start_error)
         self.start_error: str | None = None
@@ -60,8 +100,16 @@ class RuntimeThread:
         self._stop: asyncio.Event | None = None
         self._thread: threading.Thread | None = None
         self._takeoff: concurrent.futures.Future | None = None
-        self._sp_window: deque[tuple[float, int]] = deque()
-        self.latest: Frame | None = None  # the newest frame, also for non-UI readers
+        self._sp_windows: list[deque[tuple[float, int]]] = []
+        self.latest: tuple[Frame, ...] | None = None  # the newest frame set, also for non-UI readers
+
+    @property
+    def count(self) -> int:
+        return len(self.cfgs)
+
+    @property
+    def runtimes(self) -> list[Any]:
+        return self.fleet.runtimes if self.fleet is not None else []
 
     # ---- lifecycle (UI thread) --------------------------------------------------------------
     def start(self) -> None:
@@ -69,7 +117,7 @@ class RuntimeThread:
         self._thread.start()
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
-        """Close the runtime (sockets, flight log) and end the thread. Does not land: see `land()`."""
+        """Close the runtimes (sockets, flight logs) and end the thread. Does not land: see `land()`."""
         if self.loop is not None and not self.stopped.is_set():
             try:
                 self.loop.call_soon_threadsafe(self._stop.set)
@@ -80,7 +128,7 @@ class RuntimeThread:
 
     @property
     def running(self) -> bool:
-        return self.rt is not None and self.start_error is None and not self.stopped.is_set()
+        return self.fleet is not None and self.start_error is None and not self.stopped.is_set()
 
     def _main(self) -> None:
         self.loop = asyncio.new_event_loop()
@@ -96,11 +144,18 @@ class RuntimeThread:
         self._stop = asyncio.Event()
         publisher = None
         try:
-            self.rt = self._factory(self._on_event)
-            if hasattr(self.rt.link, "on_message"):
-                self.rt.link.on_message = self._on_message
+            self.fleet = self._factory(self._on_event)
+            single_threaded_blas()  # now that the estimators' libraries are loaded
+            several = len(self.fleet.runtimes) > 1
+            self._sp_windows = [deque() for _ in self.fleet.runtimes]
+            for rt in self.fleet.runtimes:
+                prefix = f"v{rt.cfg.vehicle.sysid}: " if several else ""
+                if hasattr(rt.link, "on_message"):
+                    rt.link.on_message = (lambda p: lambda msg: self._on_message(msg, p))(prefix)
+                if rt.log is not None:
+                    self._post(f"{prefix}flight log: {rt.log.path}")
             publisher = asyncio.create_task(self._publish())
-            await self.rt.start()
+            await self.fleet.start()
         except Exception as exc:  # noqa: BLE001 - shown to the operator, who can still quit
             self.start_error = f"{type(exc).__name__}: {exc}" if not isinstance(exc, TimeoutError) else str(exc)
             self._post(f"start failed: {self.start_error}", WARN)
@@ -109,47 +164,49 @@ class RuntimeThread:
         await self._stop.wait()
         if publisher is not None:
             publisher.cancel()
-        if self.rt is not None:
+        if self.fleet is not None:
             try:
-                await self.rt.close()
+                await self.fleet.close()
             except Exception as exc:  # noqa: BLE001
                 self._post(f"close: {exc}", WARN)
 
     # ---- runtime thread ---------------------------------------------------------------------
     def _on_event(self, t: float, text: str) -> None:
-        kind = CMD if text.startswith("operator: ") else _classify(text)
+        kind = CMD if _VEHICLE_PREFIX.sub("", text).startswith("operator: ") else _classify(text)
         self.events.append(Event(t, text, kind))
 
     def _post(self, text: str, kind: str = INFO) -> None:
         self.events.append(Event(time.monotonic(), text, kind))
 
-    def _on_message(self, msg: Any) -> None:
+    def _on_message(self, msg: Any, prefix: str = "") -> None:
         kind = msg.get_type()
         if kind == "COMMAND_ACK":
             ok = msg.result == 0
-            self.events.append(Event(time.monotonic(), f"ack {_command_name(msg.command)}: {_result_name(msg.result)}",
+            self.events.append(Event(time.monotonic(),
+                                     f"{prefix}ack {_command_name(msg.command)}: {_result_name(msg.result)}",
                                      ACK if ok else WARN))
         elif kind == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
-            self.events.append(Event(time.monotonic(), f"vehicle: {text.rstrip(chr(0))}",
+            self.events.append(Event(time.monotonic(), f"{prefix}vehicle: {text.rstrip(chr(0))}",
                                      WARN if msg.severity <= 4 else INFO))
 
     async def _publish(self) -> None:
         while True:
             try:
-                if self.rt is not None and hasattr(self.rt, "loop"):
+                if self.fleet is not None:
                     now = time.monotonic()
-                    frame = frame_from_runtime(self.rt, now, self._setpoint_rate(now))
-                    self.latest = frame
-                    self.frames.append(frame)
+                    frames = tuple(frame_from_runtime(rt, now, self._setpoint_rate(i, rt, now))
+                                   for i, rt in enumerate(self.fleet.runtimes))
+                    self.latest = frames
+                    self.frames.append(frames)
             except Exception as exc:  # noqa: BLE001 - a bad frame must never stop the publisher
                 self._post(f"status: {type(exc).__name__}: {exc}", WARN)
                 await asyncio.sleep(1.0)
             await asyncio.sleep(self._period)
 
-    def _setpoint_rate(self, now: float) -> float:
-        sent = self.rt.link.status.counters.get("setpoints_sent", 0)
-        w = self._sp_window
+    def _setpoint_rate(self, index: int, rt: Any, now: float) -> float:
+        sent = rt.link.status.counters.get("setpoints_sent", 0)
+        w = self._sp_windows[index]
         w.append((now, sent))
         while len(w) > 2 and now - w[0][0] > SETPOINT_RATE_WINDOW_S:
             w.popleft()
@@ -157,9 +214,14 @@ class RuntimeThread:
             return 0.0
         return (w[-1][1] - w[0][1]) / (w[-1][0] - w[0][0])
 
-    def _log(self, text: str) -> None:
-        """An operator command: into the loop's event list, so the runtime logs it (flight log too)."""
-        self.rt.loop.events.append((time.monotonic(), f"operator: {text}"))
+    def _log(self, text: str, rt: Any = None) -> None:
+        """An operator command: into the loop's event list of one vehicle (default: every one), so
+        its runtime logs it (its flight log too)."""
+        for r in ([rt] if rt is not None else self.runtimes):
+            r.loop.events.append((time.monotonic(), f"operator: {text}"))
+
+    def _prefix(self, rt: Any) -> str:
+        return f"v{rt.cfg.vehicle.sysid}: " if len(self.runtimes) > 1 else ""
 
     # ---- commands (UI thread) ---------------------------------------------------------------
     def _submit(self, coro_fn: Callable[[], Any]) -> concurrent.futures.Future | None:
@@ -173,77 +235,109 @@ class RuntimeThread:
         self.loop.call_soon_threadsafe(fn, *args)
         return True
 
+    def _runtime(self, index: int) -> Any:
+        return self.runtimes[index]
+
     def takeoff(self) -> concurrent.futures.Future | None:
+        """Arm and take off every vehicle on the ground (idle or landed), all at once."""
         if self._takeoff is not None and not self._takeoff.done():
             self._post("take-off already in progress", WARN)
             return self._takeoff
 
-        async def go():
-            self._log("arm + take-off")
+        async def one(rt):
+            self._log("arm + take-off", rt)
             try:
-                await self.rt.takeoff()
+                await rt.takeoff()
             except asyncio.CancelledError:
-                self._post("take-off cancelled", WARN)
+                self._post(f"{self._prefix(rt)}take-off cancelled", WARN)
                 raise
             except Exception as exc:  # noqa: BLE001 - FlightError, TimeoutError: shown, not fatal
-                self._post(f"take-off failed: {exc}", WARN)
+                self._post(f"{self._prefix(rt)}take-off failed: {exc}", WARN)
+
+        async def go():
+            ground = [rt for rt in self.runtimes if rt.loop.mode in (Mode.IDLE, Mode.LANDED)]
+            if not ground:
+                self._post("take-off: no vehicle on the ground", WARN)
+                return
+            await asyncio.gather(*(one(rt) for rt in ground))
         self._takeoff = self._submit(go)
         return self._takeoff
 
     def land(self, timeout_s: float = 30.0) -> concurrent.futures.Future | None:
-        """Land and wait for touchdown and disarm; the future's result is True when on the ground."""
+        """Land every vehicle and wait for touchdown and disarm; the future's result is True when
+        all of them are on the ground."""
+        async def one(rt):
+            self._log("land", rt)
+            if rt.loop.mode in (Mode.IDLE, Mode.LANDED) and rt.link.status.armed:
+                ok = await rt.link.disarm()  # armed but never took off: just disarm
+                self._post(f"{self._prefix(rt)}{'disarmed' if ok else 'disarm refused'}", INFO if ok else WARN)
+                return ok
+            return await rt.land(timeout_s)
+
         async def go():
-            self._log("land")
             if self._takeoff is not None and not self._takeoff.done():
                 self._takeoff.cancel()
                 await asyncio.sleep(0)
-            rt = self.rt
-            if rt.loop.mode in (Mode.IDLE, Mode.LANDED) and rt.link.status.armed:
-                ok = await rt.link.disarm()  # armed but never took off: just disarm
-                self._post("disarmed" if ok else "disarm refused", INFO if ok else WARN)
-                return ok
-            return await rt.land(timeout_s)
+            return all(await asyncio.gather(*(one(rt) for rt in self.runtimes)))
         return self._submit(go)
 
     def kill(self) -> concurrent.futures.Future | None:
+        """Forced disarm of every vehicle (a kill switch stops everything)."""
         async def go():
             self._log("KILL confirmed")
             if self._takeoff is not None and not self._takeoff.done():
                 self._takeoff.cancel()
-            await self.rt.kill()
+            await self.fleet.kill()
         return self._submit(go)
 
-    def hold(self) -> bool:
+    def resume(self) -> concurrent.futures.Future | None:
+        """The operator's go-ahead after a link loss, to every vehicle waiting for one."""
+        async def go():
+            waiting = [rt for rt in self.runtimes if rt.loop.mode == Mode.LINK_LOST]
+            if not waiting:
+                self._post("resume: no vehicle waits for a go-ahead (link lost)", WARN)
+                return False
+            for rt in waiting:
+                self._log("resume", rt)
+            return all(await asyncio.gather(*(rt.resume() for rt in waiting)))
+        return self._submit(go)
+
+    def hold(self, index: int = 0) -> bool:
         def go():
-            self._log("hold")
-            self.rt.loop.hold(time.monotonic())
+            rt = self._runtime(index)
+            self._log("hold", rt)
+            rt.loop.hold(time.monotonic())
         return self._call(go)
 
-    def set_admittance_enabled(self, enabled: bool) -> bool:
+    def set_admittance_enabled(self, enabled: bool, index: int = 0) -> bool:
         def go():
-            self._log(f"admittance {'on' if enabled else 'off'}")
-            self.rt.loop.set_admittance_enabled(time.monotonic(), enabled)
+            rt = self._runtime(index)
+            self._log(f"admittance {'on' if enabled else 'off'}", rt)
+            rt.loop.set_admittance_enabled(time.monotonic(), enabled)
         return self._call(go)
 
-    def apply_config(self, new: Config, sections: set[str]) -> bool:
-        """Make a validated config current: its admittance / switching sections take effect at once."""
+    def apply_config(self, new: Config, sections: set[str], index: int = 0) -> bool:
+        """Make a validated config current for one vehicle: its admittance / switching sections take
+        effect at once."""
         def go():
-            now = time.monotonic()
+            rt, now = self._runtime(index), time.monotonic()
             if "admittance" in sections:
-                self.rt.loop.set_admittance_params(now, new.admittance)
+                rt.loop.set_admittance_params(now, new.admittance)
             if "switching" in sections:
-                self.rt.loop.set_switching_params(now, new.switching)
+                rt.loop.set_switching_params(now, new.switching)
         if not self._call(go):
             return False
-        self.cfg = new
+        self.cfgs[index] = new
+        if self.count == 1:
+            self.cfg = new
         return True
 
     def note(self, text: str) -> None:
-        """Put an operator note in the log (and the flight log, when running)."""
+        """Put an operator note in the log (and the flight logs, when running)."""
         if not self._call(self._log, text):
             self._post(f"operator: {text}", CMD)
 
-    def pop_frames(self) -> list[Frame]:
+    def pop_frames(self) -> list[tuple[Frame, ...]]:
         out = []
         while True:
             try:
@@ -260,28 +354,14 @@ class RuntimeThread:
                 return out
 
 
-def flight_runtime(cfg: Config, link_kind: str, vehicle_url: str | None, mocap: str | None,
-                   log_stem: str | None = None) -> Callable[..., Any]:
-    """The factory `RuntimeThread` calls: the daemon's wiring (`daemon.run`: the same link, mocap
-    adapter, flight log and raw MAVLink log), built on the runtime's own thread and loop."""
-    from groundstation.link.factory import open_link
-    from groundstation.mocap.factory import open_adapter
-    from groundstation.runtime import Runtime
+def fleet_factory(cfg: Config, link_kind: str, vehicle_url: str | None, mocap: str | None,
+                  log_stem: str | None = None) -> Callable[..., Any]:
+    """The factory `RuntimeThread` calls: `groundstation.fleet.build`, the daemon's wiring (the same
+    links, mocap adapters, flight logs and raw MAVLink logs), on the runtimes' own thread and loop."""
+    from groundstation import fleet
 
     def make(on_event):
-        log = FlightLog(cfg.log.dir, log_stem)
-        link = open_link(cfg, link_kind, vehicle_url)
-        if hasattr(link, "on_frame") and hasattr(log, "mavlink"):
-            link.on_frame = log.mavlink  # as the daemon does: the raw MAVLink stream into the flight's .tlog
-        try:
-            adapter = open_adapter(cfg, mocap)
-        except Exception:
-            link.close()
-            log.close()
-            raise
-        rt = Runtime(cfg, link, adapter, log, on_event)
-        on_event(time.monotonic(), f"flight log: {log.path}")
-        return rt
+        return fleet.build(cfg, link_kind, vehicle_url, mocap, log_stem, on_event)
     return make
 
 

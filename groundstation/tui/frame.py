@@ -1,9 +1,11 @@
-"""What one screen refresh shows: a `Frame` (plain, immutable numbers) and the plot's `History`.
+"""What one screen refresh shows: a `Frame` per vehicle (plain, immutable numbers) and the plot's
+`History`.
 
-A frame is built on the runtime's own thread from `Runtime.snapshot()` plus the few `LoopStatus`
+A frame is built on the runtimes' own thread from `Runtime.snapshot()` plus the few `LoopStatus`
 fields the snapshot leaves out (σ of f̂, the dwell time, the reference velocity, M/D/K in force),
-and handed to the UI thread whole. The widgets only ever read frames, so a test can feed them a
-constructed one (`Frame(...)` or `Frame.from_dict(...)`) and get a deterministic screen.
+and handed to the UI thread whole; several vehicles publish a set of frames (one per vehicle, in
+fleet order) at a time. The widgets only ever read frames, so a test can feed them a constructed
+one (`Frame(...)` or `Frame.from_dict(...)`) and get a deterministic screen.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ FLYING_MODES = ("takeoff", "calibrating", "position", "interaction", "landing", 
 @dataclass(frozen=True)
 class Frame:
     t: float = 0.0  # time.monotonic() when the frame was taken
+    sysid: int = 1  # the vehicle's MAVLink system id
+    body: str = ""  # its mocap body name
     connected: bool = False  # the vehicle's heartbeat has been heard
     mode: str = "idle"  # ground-station mode (groundstation.types.Mode values)
     admittance_enabled: bool = True
@@ -53,6 +57,7 @@ class Frame:
     mass: Vec3 = (0.5, 0.5, 0.5)  # admittance M per axis, kg
     damping: Vec3 = (0.5, 0.5, 0.5)  # D, N·s/m
     stiffness: Vec3 = ZERO  # K, N/m
+    failsafe_reason: str = ""  # why the loop is in failsafe ("" when it is not)
     hand: Vec3 | None = None  # the force the keys apply to the simulated vehicle (None: no hand port)
 
     @property
@@ -94,7 +99,8 @@ def frame_from_runtime(rt: Any, now: float, setpoint_rate_hz: float, hand: Vec3 
         return (x, y, z)
 
     return Frame(
-        t=now, connected=bool(rt.link.status.connected), mode=snap["mode"],
+        t=now, sysid=int(snap["sysid"]), body=str(snap["body"]), connected=bool(rt.link.status.connected),
+        mode=snap["mode"],
         admittance_enabled=bool(s.admittance_enabled), armed=bool(snap["armed"]),
         flight_mode=snap["flight_mode"], landed_state=snap["landed_state"],
         position=v3(snap["position"]), velocity=v3(snap["velocity"]), reference=v3(snap["reference"]),
@@ -108,6 +114,7 @@ def frame_from_runtime(rt: Any, now: float, setpoint_rate_hz: float, hand: Vec3 
         heartbeat_age_s=snap["heartbeat_age_s"], setpoint_rate_hz=setpoint_rate_hz,
         bad_packets=int(link.get("bad_data", 0)),
         packet_loss_percent=None if loss is None else float(loss),
+        failsafe_reason=str(snap.get("failsafe_reason") or ""),
         mass=v3(adm.mass_kg), damping=v3(adm.damping_ns_per_m), stiffness=v3(adm.stiffness_n_per_m),
         hand=hand,
     )

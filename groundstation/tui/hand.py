@@ -66,6 +66,12 @@ class Hand:
         self._pushing = pushing
         return f
 
+    def retarget(self, address: tuple[str, int]) -> None:
+        """Push another vehicle from now on (a fleet's selection); the previous one is let go first."""
+        if address != self.address:
+            self.release()
+            self.address = address
+
     def release(self) -> None:
         self._until.clear()
         self._send((0.0, 0.0, 0.0))

@@ -1,7 +1,9 @@
 """`groundstation tui --sim`: the simulated vehicle as its own process, as `groundstation demo` runs it.
 
 The two processes talk only over UDP (MAVLink 2, the mocap stream and the hand port), on free ports
-of 127.0.0.1 unless a `--vehicle udpin:HOST:PORT` names the MAVLink one.
+of 127.0.0.1 unless a `--vehicle udpin:HOST:PORT` names the MAVLink one. With `count` N > 1 one
+`sim-vehicle --count N` simulates the fleet: vehicle k has sysid + k − 1, body quad<k>, MAVLink and
+hand port + k − 1 (runs of N free ports), and every body goes to the one mocap port.
 """
 
 from __future__ import annotations
@@ -27,13 +29,36 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def free_udp_ports(count: int, attempts: int = 50) -> int:
+    """The first of `count` consecutive free UDP ports of 127.0.0.1."""
+    if count == 1:
+        return free_udp_port()
+    for _ in range(attempts):
+        first = free_udp_port()
+        if first + count - 1 > 65535:
+            continue
+        socks = []
+        try:
+            for port in range(first, first + count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+            return first
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise ConfigError(f"no {count} consecutive free UDP ports on 127.0.0.1")
+
+
 @dataclass
 class SimProcess:
     proc: subprocess.Popen
     vehicle_url: str  # what the ground station listens on
     mocap: str  # the ground station's --mocap spec
-    hand: str  # HOST:PORT of the vehicle's hand port
-    truth_log: Path
+    hand: str  # HOST:PORT of the vehicle's hand port (a fleet: vehicle k's is PORT + k − 1)
+    truth_log: Path  # a fleet: vehicle k's is truth_<k>.csv beside it
     ready_line: str
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
@@ -49,10 +74,11 @@ class SimProcess:
 
 def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_url: str | None = None,
           sim_config: str | None = None, mocap_port: int | None = None, hand_port: int | None = None,
-          signing_key: str | None = None) -> SimProcess:
-    """Start `sim-vehicle` and wait for its ready line; ConfigError if it does not come up."""
+          signing_key: str | None = None, count: int = 1) -> SimProcess:
+    """Start `sim-vehicle` (`count` vehicles) and wait for its ready line; ConfigError if it does not
+    come up. `vehicle_url`, `hand_port`: the first vehicle's (vehicle k's: port + k − 1)."""
     if vehicle_url is None:
-        host, port = "127.0.0.1", free_udp_port()
+        host, port = "127.0.0.1", free_udp_ports(count)
         vehicle_url = f"udpin:{host}:{port}"
     else:
         kind, _, rest = vehicle_url.partition(":")
@@ -62,11 +88,13 @@ def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_u
         port = int(port_text)
         host = "127.0.0.1" if host in ("", "0.0.0.0") else host
     mocap_port = mocap_port or free_udp_port()
-    hand_port = hand_port or free_udp_port()
+    hand_port = hand_port or free_udp_ports(count)
     truth = out_dir / "truth.csv"
     cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:{host}:{port}",
            "--mocap", f"127.0.0.1:{mocap_port}", "--hand", f"127.0.0.1:{hand_port}", "--truth-log", str(truth),
            "--sysid", str(sysid)]
+    if count > 1:
+        cmd += ["--count", str(count)]
     if scenario is not None:
         cmd += ["--scenario", str(scenario)]
     if sim_config:

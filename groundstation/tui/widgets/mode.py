@@ -18,6 +18,7 @@ class ModeBanner(FrameWidget):
     def __init__(self, **kw):
         super().__init__(**kw)
         self.prompt: str | None = None  # e.g. "KILL? press y", shown instead of the sub-line
+        self.show_vehicle = False  # a fleet: the first line names the vehicle shown
 
     def set_prompt(self, prompt: str | None) -> None:
         self.prompt = prompt
@@ -35,7 +36,8 @@ class ModeBanner(FrameWidget):
         if self.prompt:
             bg, fg, sub = "#c0001a", "#ffffff", self.prompt
         text = Text(justify="center", style=f"{fg} on {bg}")
-        text.append(" " * width + "\n")
+        top = f"v{f.sysid} {f.body}".strip() if self.show_vehicle else ""
+        text.append(top.center(width)[:width] + "\n", style=f"bold {fg} on {bg}" if top else None)
         text.append(label.center(width)[:width] + "\n", style=f"bold {fg} on {bg}")
         text.append(sub.center(width)[:width], style=f"{'bold ' if self.prompt else ''}{fg} on {bg}")
         return text

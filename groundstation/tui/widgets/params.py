@@ -57,8 +57,10 @@ class ParamEditor(Vertical):
         yield Input(id="edit-input", placeholder="M=… D=… K=… threshold=… dwell=…")
         yield Static(Text(self.HINT), id="edit-msg")
 
-    def open(self, text: str) -> None:
+    def open(self, text: str, vehicle: str | None = None) -> None:
+        """Open the line with `text`; `vehicle` (a fleet): the vehicle it changes, named in the hint."""
         self.add_class("open")
+        self.vehicle = vehicle
         self.message("")
         inp = self.query_one(Input)
         inp.value = text
@@ -73,9 +75,12 @@ class ParamEditor(Vertical):
     def is_open(self) -> bool:
         return self.has_class("open")
 
+    vehicle: str | None = None
+
     def message(self, text: str, error: bool = False) -> None:
         msg = self.query_one("#edit-msg", Static)
-        msg.update(Text(text or self.HINT))  # literal: a ConfigError names "[section] key"
+        hint = f"{self.vehicle} only: {self.HINT}" if self.vehicle else self.HINT
+        msg.update(Text(text or hint))  # literal: a ConfigError names "[section] key"
         msg.set_class(error, "error")
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
