@@ -25,6 +25,7 @@ EventSink = Callable[[float, str], None]
 def build(cfg: Config, link_kind: str = "mavlink", vehicle_url: str | None = None, mocap: str | None = None,
           log_stem: str | None = None, on_event: EventSink | None = None, log: bool = True) -> "Fleet":
     """The runtimes of every vehicle the config lists (one without [[vehicles]]), not started."""
+    single_threaded_blas()
     cfgs = cfg.fleet()
     if vehicle_url is not None and len(cfgs) > 1:
         raise ConfigError(f"--vehicle {vehicle_url!r} names one vehicle's link; a fleet's links come from [[vehicles]] url")
@@ -43,6 +44,17 @@ def build(cfg: Config, link_kind: str = "mavlink", vehicle_url: str | None = Non
             link.on_frame = flight_log.mavlink  # the raw MAVLink stream, both directions, into the flight's .tlog
         runtimes.append(Runtime(c, link, adapter, flight_log, sink))
     return Fleet(runtimes)
+
+
+def single_threaded_blas() -> None:
+    """One BLAS thread in this process. The estimators' small matrix calls, 100 times a second per
+    vehicle, keep OpenBLAS's worker threads awake spin-waiting for the next call: measured 40–100 %
+    of a core for nothing (small matrices gain nothing from threads), which starved the simulator
+    and the loop itself on a two-core machine. `OPENBLAS_NUM_THREADS=1` would work only before numpy
+    is imported; threadpoolctl limits the libraries already loaded."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
 
 
 class Fleet:

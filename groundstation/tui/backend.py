@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-import ctypes
 import re
 import threading
 import time
@@ -41,36 +40,6 @@ class Event:
     t: float  # monotonic
     text: str
     kind: str = INFO  # info | command | ack | warning
-
-
-def single_threaded_blas() -> list[str]:
-    """Limit every OpenBLAS loaded in this process to one thread; the libraries it limited.
-
-    Each BLAS call of the estimators (small matrices, from the runtimes' thread) wakes OpenBLAS's
-    worker threads, which then spin-wait for the next call: at 100 Hz they never sleep, and take a
-    core (measured: 40–100 % of one, in a process whose control loop and UI need well under one).
-    Small matrices gain nothing from threads. `OPENBLAS_NUM_THREADS=1` does the same, but only
-    before numpy is imported."""
-    limited = []
-    try:
-        with open("/proc/self/maps") as maps:
-            paths = sorted({line.split()[-1] for line in maps if "openblas" in line.rsplit("/", 1)[-1]})
-    except OSError:
-        return limited
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-                     "openblas_set_num_threads64_", "openblas_set_num_threads"):
-            fn = getattr(lib, name, None)
-            if fn is not None:
-                fn.argtypes, fn.restype = [ctypes.c_int], None
-                fn(1)
-                limited.append(path)
-                break
-    return limited
 
 
 def _classify(text: str) -> str:
@@ -145,7 +114,6 @@ class RuntimeThread:
         publisher = None
         try:
             self.fleet = self._factory(self._on_event)
-            single_threaded_blas()  # now that the estimators' libraries are loaded
             several = len(self.fleet.runtimes) > 1
             self._sp_windows = [deque() for _ in self.fleet.runtimes]
             for rt in self.fleet.runtimes:

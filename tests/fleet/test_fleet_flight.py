@@ -127,3 +127,21 @@ def test_forwarding_odometry_on_a_shared_link_is_refused(tmp_path):
     assert res.returncode == 2
     assert "forward_odometry" in res.stderr and "shared by sysids 1, 2" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_building_a_fleet_leaves_one_blas_thread():
+    """OpenBLAS's spinning worker threads would take a core from the loop and the simulator."""
+    from threadpoolctl import threadpool_info
+
+    from groundstation.fleet import build
+
+    base = free_udp_port_block(2)
+    cfg = load(overrides=[f"link.url=udpin:127.0.0.1:{base}", "mocap.address=127.0.0.1:0"]).with_fleet(2)
+    fleet = build(cfg, log=False)
+    try:
+        assert len(fleet) == 2
+        blas = [i for i in threadpool_info() if i["user_api"] == "blas"]
+        assert blas and all(i["num_threads"] == 1 for i in blas)
+    finally:
+        for rt in fleet.runtimes:
+            rt.link.close()
