@@ -3,13 +3,18 @@
 Attitude lives on the manifold as q = q_ref ⊗ exp(δθ): predict moves q_ref with the mean's
 rotation and re-expresses each sigma point's attitude about it, update measures δθ against q_ref
 and folds the corrected δθ back into q_ref (a reset). δθ thus stays small, so plain vector sums
-of sigma points are correct and nothing wraps at ±π. The two subclasses differ only in how they
-push sigma points through the model: one per call (filterpy's UKF) or all in one batch.
+of sigma points are correct and nothing wraps at ±π. The two subclasses differ in how they do the
+arithmetic: StockUKF is the readable reference (filterpy's UKF, one model call per sigma point, and
+the generic `frames` / `model` functions this class uses by default); ForceEstimator overrides the
+hooks below with lean versions of the same maths (see estimator.py), so testing one against the
+other checks the lean code.
 """
 
 from __future__ import annotations
 
 import abc
+import math
+import operator
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints
@@ -29,6 +34,10 @@ INITIAL_TORQUE_SIGMA_NM = 0.02
 # beyond these 1-σ the estimate is no use to the controller (a long mocap gap, a diverged filter)
 HEALTHY_MAX_SIGMA = ((POS, 0.5), (VEL, 2.0), (RATES, 5.0), (ATT, 0.3), (FORCE, 10.0), (TORQUE, 1.0))
 TIME_TOLERANCE_S = 1e-6
+_ZEROS = [0.0] * N_STATE
+_HEALTHY_MAX_VARIANCE = [0.0] * N_STATE  # per state, from HEALTHY_MAX_SIGMA
+for _block, _sigma in HEALTHY_MAX_SIGMA:
+    _HEALTHY_MAX_VARIANCE[_block] = [_sigma**2] * (_block.stop - _block.start)
 
 
 class ErrorStateUKF(abc.ABC):
@@ -45,12 +54,43 @@ class ErrorStateUKF(abc.ABC):
 
     # ---- the two ways of doing the sigma-point arithmetic -----------------------------------
     @abc.abstractmethod
-    def _predict_moments(self, x, P, Q, dt_s, model_args) -> tuple[np.ndarray, np.ndarray]:
-        """(x, P) after model.propagate(·, dt_s, **model_args) and the unscented transform."""
+    def _predict_moments(self, dt_s, thrust_mean, rates_cmd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x, P, q_ref_next) dt_s on from (self._x, self._P, self._q_ref): model.propagate about
+        reference_after's q_ref_next and the unscented transform, with Q = process_noise(dt_s)."""
 
     @abc.abstractmethod
-    def _update_moments(self, x, P, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(x, P, innovation, S) after fusing z = h(x) + v, v ~ (0, R)."""
+    def _update_moments(self, x, P, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(x, P, innovation, NIS) after fusing z = h(x) + v, v ~ (0, R); P exactly symmetric
+        (the Cholesky factorisation of the next predict reads one half)."""
+
+    # ---- the mean-only arithmetic: generic here, lean in ForceEstimator ---------------------
+    def _process_noise(self, dt_s: float) -> np.ndarray:
+        return model.process_noise(dt_s, self._cfg)
+
+    def _reference_after(self, dt_s: float, rates_cmd: np.ndarray) -> np.ndarray:
+        return model.reference_after(self._x, self._q_ref, dt_s, rates_cmd, self._params)
+
+    def _look_ahead(self, dt_s, thrust_mean, rates_cmd) -> tuple[np.ndarray, np.ndarray]:
+        """The mean state dt_s on and its attitude, the filter unchanged."""
+        q_ref_next = self._reference_after(dt_s, rates_cmd)
+        x = model.propagate(self._x[None], dt_s, thrust_mean, rates_cmd, self._q_ref, q_ref_next,
+                            self._params)[0]
+        return x, (self._fold_attitude(q_ref_next, x[ATT]) if x[ATT].any() else q_ref_next)
+
+    def _measurement(self, pose: Pose) -> np.ndarray:
+        """z: the pose's position and its attitude error about q_ref (6 values, in the form the
+        subclass's _update_moments takes)."""
+        attitude_error = frames.quat_log(frames.quat_mul(frames.quat_conj(self._q_ref),
+                                                         pose.q_frd_to_ned))
+        return np.concatenate((np.asarray(pose.position_ned_m, float), attitude_error))
+
+    def _fold_attitude(self, q_ref: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
+        """q_ref ⊗ exp(δθ), normalized."""
+        return frames.quat_normalize(frames.quat_mul(q_ref, frames.quat_exp(dtheta)))
+
+    @staticmethod
+    def _nis_of(innovation: np.ndarray, S: np.ndarray) -> float:
+        return float(innovation @ np.linalg.solve(S, innovation))
 
     # ---- public API -------------------------------------------------------------------------
     @property
@@ -101,12 +141,8 @@ class ErrorStateUKF(abc.ABC):
             return
         thrust_next, thrust_mean = model.first_order(
             self._thrust_eff_m_s2, thrust_cmd, dt_s, self._params.thrust_time_constant_s)
-        q_ref_next = model.reference_after(self._x, self._q_ref, dt_s, rates_cmd, self._params)
-        model_args = dict(thrust_mean_m_s2=thrust_mean, rates_cmd_frd_rad_s=rates_cmd,
-                          q_ref=self._q_ref, q_ref_next=q_ref_next, params=self._params)
-        Q = model.process_noise(dt_s, self._cfg)
         try:
-            self._x, self._P = self._predict_moments(self._x, self._P, Q, dt_s, model_args)
+            self._x, self._P, q_ref_next = self._predict_moments(dt_s, thrust_mean, rates_cmd)
         except np.linalg.LinAlgError:
             # P lost definiteness: hold the last estimate, unhealthy until initialize(); time still
             # moves on so the caller's predict/update sequence never breaks
@@ -121,20 +157,17 @@ class ErrorStateUKF(abc.ABC):
         self._require_initialized()
         if abs(pose.t_s - self._t_s) > TIME_TOLERANCE_S:
             raise ValueError(f"pose at {pose.t_s:.6f} s but the filter is at {self._t_s:.6f} s")
-        attitude_error = frames.quat_log(frames.quat_mul(frames.quat_conj(self._q_ref),
-                                                         pose.q_frd_to_ned))
-        z = np.concatenate((np.asarray(pose.position_ned_m, float), attitude_error))
+        z = self._measurement(pose)
         try:
-            x, P, innovation, S = self._update_moments(self._x, self._P, z)
+            x, P, innovation, self._nis = self._update_moments(self._x, self._P, z)
         except np.linalg.LinAlgError:
             self._failed = True
             return UpdateResult(np.full(6, np.nan), float("nan"))
-        self._nis = float(innovation @ np.linalg.solve(S, innovation))
         # reset: the corrected attitude becomes the reference and δθ starts again from zero
-        self._q_ref = frames.quat_normalize(frames.quat_mul(self._q_ref, frames.quat_exp(x[ATT])))
+        self._q_ref = self._fold_attitude(self._q_ref, x[ATT])
         x[ATT] = 0.0
         self._x = x
-        self._P = 0.5 * (P + P.T)  # P − K S Kᵀ drifts from symmetric by round-off; Cholesky reads one half
+        self._P = P
         return UpdateResult(innovation, self._nis)
 
     def predicted(self, t_s: float, thrust_m_s2: float | None = None,
@@ -151,10 +184,8 @@ class ErrorStateUKF(abc.ABC):
         thrust_eff = thrust_cmd if self._thrust_eff_m_s2 is None else self._thrust_eff_m_s2
         _, thrust_mean = model.first_order(thrust_eff, thrust_cmd, dt_s,
                                            self._params.thrust_time_constant_s)
-        q_ref_next = model.reference_after(self._x, self._q_ref, dt_s, rates_cmd, self._params)
-        x = model.propagate(self._x[None], dt_s, thrust_mean, rates_cmd, self._q_ref, q_ref_next,
-                            self._params)[0]
-        return self._snapshot(float(t_s), x, q_ref_next)
+        x, q = self._look_ahead(dt_s, thrust_mean, rates_cmd)
+        return PredictedState(float(t_s), x[POS], x[VEL], x[RATES], q, x[FORCE], x[TORQUE])
 
     def reset_force(self) -> None:
         """Forget the external force and torque (e.g. ground contact before take-off)."""
@@ -173,21 +204,27 @@ class ErrorStateUKF(abc.ABC):
 
     def state(self) -> EstimatorState:
         self._require_initialized()
-        snap = self._snapshot(self._t_s, self._x, self._q_ref)
-        diag = np.diag(self._P)
-        bounded = all(np.all(diag[block] < sigma**2) for block, sigma in HEALTHY_MAX_SIGMA)
-        healthy = (not self._failed and bounded and np.all(diag > 0.0)
-                   and np.all(np.isfinite(self._x)) and np.all(np.isfinite(self._P))
-                   and np.all(np.isfinite(self._q_ref)))
-        return EstimatorState(**vars(snap), force_sigma_n=np.sqrt(np.maximum(diag[FORCE], 0.0)),
-                              nis=self._nis, healthy=bool(healthy))
+        # called every control tick: plain floats (a NaN fails every comparison), one numpy call
+        diag = self._P.diagonal().tolist()
+        healthy = (not self._failed
+                   and all(map(operator.gt, diag, _ZEROS))
+                   and all(map(operator.lt, diag, _HEALTHY_MAX_VARIANCE))
+                   and all(map(math.isfinite, self._x.tolist() + self._q_ref.tolist()))
+                   and bool(np.isfinite(self._P).all()))
+        force_sigma = np.array([math.sqrt(max(d, 0.0)) for d in diag[FORCE]])
+        return EstimatorState(*self._snapshot_fields(self._t_s, self._x, self._q_ref),
+                              force_sigma_n=force_sigma, nis=self._nis, healthy=healthy)
 
     # ---- helpers ----------------------------------------------------------------------------
     def _snapshot(self, t_s: float, x: np.ndarray, q_ref: np.ndarray) -> PredictedState:
-        q = q_ref.copy() if not x[ATT].any() else frames.quat_normalize(
-            frames.quat_mul(q_ref, frames.quat_exp(x[ATT])))  # δθ is exactly zero after an update
-        return PredictedState(t_s, x[POS].copy(), x[VEL].copy(), x[RATES].copy(), q,
-                              x[FORCE].copy(), x[TORQUE].copy())
+        return PredictedState(*self._snapshot_fields(t_s, x, q_ref))
+
+    def _snapshot_fields(self, t_s: float, x: np.ndarray, q_ref: np.ndarray) -> tuple:
+        dx, dy, dz = x[ATT].tolist()
+        # δθ is exactly zero after an update
+        q = self._fold_attitude(q_ref, x[ATT]) if (dx or dy or dz) else q_ref.copy()
+        x = x.copy()  # one copy, handed out as views of it
+        return t_s, x[POS], x[VEL], x[RATES], q, x[FORCE], x[TORQUE]
 
     def _require_initialized(self) -> None:
         if self._t_s is None:

@@ -1,28 +1,135 @@
-"""The ground station's force estimator: the UKF with every sigma point in one model call."""
+"""The ground station's force estimator: the same UKF as `StockUKF`, in as few numpy calls as possible.
+
+At 18 states the cost is Python and numpy call overhead (1-3 µs a call on these tiny arrays),
+not flops, so the hot path is written for the number of calls: every sigma point in one batch
+(model.SigmaPropagator), the mean-only maths in plain floats (model.*_one), the linear
+measurement in closed form, LAPACK called directly, whatever depends on dt only cached.
+`python -m bench.ukf` measures it against StockUKF and checks that both give the same numbers.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import unscented_transform
+from scipy.linalg import blas, lapack
 
+from groundstation.config import EstimatorConfig, VehicleConfig
 from groundstation.estimation import model
 from groundstation.estimation.base import ErrorStateUKF
+from groundstation.estimation.layout import ATT, MEASURED, N_MEAS, N_STATE, POS
+from groundstation.types import Pose
+
+N_POINTS = 2 * N_STATE + 1
+assert MEASURED.tolist() == list(range(N_STATE)[POS]) + list(range(N_STATE)[ATT])
+_MEASURED = MEASURED.tolist()
 
 
 class ForceEstimator(ErrorStateUKF):
-    """Same maths as `StockUKF` (filterpy's Merwe sigma points and unscented transform), batched."""
+    """Same maths as `StockUKF` (filterpy's Merwe sigma points and weights, the unscented
+    transform of the process model, the Kalman update), batched and lean."""
 
-    def _predict_moments(self, x, P, Q, dt_s, model_args):
-        sigmas = self._points.sigma_points(x, P)
-        sigmas_f = model.propagate(sigmas, dt_s, **model_args)
-        return unscented_transform(sigmas_f, self._points.Wm, self._points.Wc, Q)
+    def __init__(self, vehicle_cfg: VehicleConfig, estimator_cfg: EstimatorConfig):
+        super().__init__(vehicle_cfg, estimator_cfg)
+        points = self._points  # filterpy's: the weights and λ are the library's
+        lambda_ = points.alpha**2 * (N_STATE + points.kappa) - N_STATE  # as sigma_points has it
+        self._sigma_scale = lambda_ + N_STATE  # the points are x ± the rows of chol((n + λ) P)
+        wm, wc = points.Wm, points.Wc
+        self._wm, self._wc = wm.copy(), wc.copy()
+        # filterpy's unscented_transform is x = Σ Wm χ, P = Σ Wc (χ − x)(χ − x)ᵀ + Q. With Wc ≥ 0
+        # (the shipped tuning) that is P = E Eᵀ, E = [(χ − x) diag(√Wc) | chol(Q)], and both x
+        # and the centred, weighted points come from one matmul: χ [Wm | (I − Wm 1ᵀ) diag(√Wc)].
+        self._sqrt_weights = bool(np.all(wc >= 0.0))
+        if self._sqrt_weights:
+            centre = (np.eye(N_POINTS) - wm[:, None]) * np.sqrt(wc)
+            self._moments = np.hstack((wm[:, None], centre))
+            self._spread = np.zeros((N_STATE, 1 + N_POINTS + N_STATE))  # [x | E]
+            self._spread_factor = None
+        self._propagator = model.SigmaPropagator(self._params, N_POINTS)
+        self._mean_model = model.MeanModel(self._params)
+        self._q_terms = model.process_noise_terms(estimator_cfg)
+        self._noise = model.DtCache(self._noise_terms)
+        self._meas_flat = (MEASURED[:, None] * N_STATE + MEASURED).ravel()  # P[M, M] in P.take
+        self._rhs = np.empty((N_MEAS, N_STATE + 1))  # [P[M, :] | innovation]
 
+    # ---- predict: the unscented transform of the process model ----------------------------
+    def _noise_terms(self, dt_s):
+        t = self._q_terms
+        Q = t[0] * dt_s + t[1] * dt_s**2 + t[2] * dt_s**3
+        return Q, np.linalg.cholesky(Q)
+
+    def _draw_sigma_points(self, x, P) -> np.ndarray:
+        """filterpy's MerweScaledSigmaPoints.sigma_points(x, P), transposed (one point a column),
+        into the propagator's buffer: x, then x ± the rows of U, Uᵀ U = (n + λ) P.
+
+        filterpy builds the 37 rows in a Python loop around scipy.linalg.cholesky: 122 µs here.
+        The same points from LAPACK's dpotrf (the routine scipy.linalg.cholesky calls, without
+        its input checks) and two vectorized adds: 10 µs (27 µs with np.linalg.cholesky, whose
+        wrapper costs 4x the factorisation)."""
+        U, info = lapack.dpotrf(self._sigma_scale * P, lower=0, clean=1, overwrite_a=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("P is not positive definite")
+        sigmas = self._propagator.sigmas
+        x_col = x[:, None]
+        sigmas[:, 0] = x
+        np.add(x_col, U.T, out=sigmas[:, 1:N_STATE + 1])
+        np.subtract(x_col, U.T, out=sigmas[:, N_STATE + 1:])
+        return sigmas
+
+    def _predict_moments(self, dt_s, thrust_mean, rates_cmd):
+        self._draw_sigma_points(self._x, self._P)
+        # the centre point is x: the propagator takes reference_after's q_ref_next from its turn
+        sigmas_f, q_ref_next = self._propagator.propagate(dt_s, thrust_mean, rates_cmd, self._q_ref)
+        Q, Q_factor = self._noise(dt_s)
+        if self._sqrt_weights:
+            spread = self._spread
+            if Q_factor is not self._spread_factor:  # dt changed
+                spread[:, 1 + N_POINTS:] = self._spread_factor = Q_factor
+            np.matmul(sigmas_f, self._moments, out=spread[:, :1 + N_POINTS])
+            e = spread[:, 1:]
+            return spread[:, 0].copy(), e @ e.T, q_ref_next  # syrk: exactly symmetric
+        x_new = sigmas_f @ self._wm
+        d = sigmas_f - x_new[:, None]
+        P_new = (d * self._wc) @ d.T + Q
+        return x_new, 0.5 * (P_new + P_new.T), q_ref_next
+
+    # ---- update: closed form -----------------------------------------------------------------
     def _update_moments(self, x, P, z):
-        wc = self._points.Wc
-        sigmas = self._points.sigma_points(x, P)
-        sigmas_h = model.measure(sigmas)
-        z_pred, S = unscented_transform(sigmas_h, self._points.Wm, wc, self._R)
-        P_xz = (sigmas - x).T @ (wc[:, None] * (sigmas_h - z_pred))
-        K = P_xz @ np.linalg.inv(S)
-        innovation = z - z_pred
-        return x + K @ innovation, P - K @ (S @ K.T), innovation, S
+        # h(x) = x[M] is linear, and the sigma points reproduce the mean and covariance exactly
+        # (Σ Wm χ = x, Σ Wc (χ − x)(χ − x)ᵀ = P), so the unscented update is the Kalman update:
+        #   z_pred = Σ Wm χ[M] = x[M],  S = Σ Wc (χ[M] − z_pred)(…)ᵀ + R = P[M, M] + R,
+        #   P_xz = Σ Wc (χ − x)(χ[M] − z_pred)ᵀ = P[:, M],
+        # exactly, not to some order: the unscented transform is exact for a linear function.
+        # What remains is round-off (StockUKF re-squares the Cholesky factor), ~1e-15 relative.
+        # With S = L Lᵀ, W = L⁻¹ P[M, :] and u = L⁻¹ν (one triangular solve):
+        #   K ν = P_xz S⁻¹ ν = Wᵀ u,  K S Kᵀ = P_xz S⁻¹ P_xzᵀ = Wᵀ W,  NIS = νᵀ S⁻¹ ν = uᵀ u,
+        # and P − Wᵀ W is exactly symmetric (Wᵀ W is a syrk). cho_solve/solve would give S⁻¹
+        # [P[M, :] | ν] instead, for one more matmul and without the symmetry.
+        if self._failed:  # P is the one the failed predict could not factor: StockUKF fails too
+            raise np.linalg.LinAlgError("the filter failed")
+        xs = x.tolist()
+        innovation = [zi - xs[i] for zi, i in zip(z, _MEASURED)]
+        S = P.take(self._meas_flat).reshape(N_MEAS, N_MEAS)
+        S += self._R
+        chol, info = lapack.dpotrf(S, lower=1, clean=1, overwrite_a=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("S is not positive definite")
+        rhs = self._rhs  # C order: rhs.T is the Fortran array BLAS takes, without a copy
+        rhs[:3, :N_STATE] = P[POS]  # P[M, :], M = [POS, ATT]: two slices cost less than a take
+        rhs[3:, :N_STATE] = P[ATT]
+        rhs[:, N_STATE] = innovation
+        # [Wᵀ; uᵀ] = [P[M, :] | ν]ᵀ L⁻ᵀ by BLAS's dtrsm (LAPACK's dtrtrs is threaded in OpenBLAS,
+        # and the hand-off to its worker threads stalled for milliseconds on a loaded machine)
+        sol = blas.dtrsm(1.0, chol, rhs.T, side=1, lower=1, trans_a=1)
+        w_t, u = sol[:N_STATE], sol[N_STATE]
+        nis = sum(v * v for v in u.tolist())
+        return x + w_t @ u, P - w_t @ w_t.T, np.array(innovation), nis
+
+    # ---- the mean-only maths in floats ---------------------------------------------------------
+    def _look_ahead(self, dt_s, thrust_mean, rates_cmd):
+        return self._mean_model.look_ahead(self._x, self._q_ref, dt_s, thrust_mean, rates_cmd)
+
+    def _measurement(self, pose: Pose) -> list:
+        return (np.asarray(pose.position_ned_m, float).tolist()
+                + model.attitude_error(self._q_ref, pose.q_frd_to_ned))
+
+    def _fold_attitude(self, q_ref, dtheta):
+        return model.fold_attitude(q_ref, dtheta)

@@ -23,11 +23,13 @@ class StockUKF(ErrorStateUKF):
                                           points=self._points)
         self._ukf.R = self._R
 
-    def _predict_moments(self, x, P, Q, dt_s, model_args):
+    def _predict_moments(self, dt_s, thrust_mean, rates_cmd):
+        q_ref_next = self._reference_after(dt_s, rates_cmd)
         ukf = self._ukf
-        ukf.x, ukf.P, ukf.Q = x.copy(), P.copy(), Q
-        ukf.predict(dt=dt_s, **model_args)
-        return ukf.x.copy(), ukf.P.copy()
+        ukf.x, ukf.P, ukf.Q = self._x.copy(), self._P.copy(), self._process_noise(dt_s)
+        ukf.predict(dt=dt_s, thrust_mean_m_s2=thrust_mean, rates_cmd_frd_rad_s=rates_cmd,
+                    q_ref=self._q_ref, q_ref_next=q_ref_next, params=self._params)
+        return ukf.x.copy(), ukf.P.copy(), q_ref_next
 
     def _update_moments(self, x, P, z):
         ukf = self._ukf
@@ -36,4 +38,5 @@ class StockUKF(ErrorStateUKF):
         # so that a second update at the same time, or a reset in between, is handled right
         ukf.sigmas_f = self._points.sigma_points(ukf.x, ukf.P)
         ukf.update(z)
-        return ukf.x.copy(), ukf.P.copy(), ukf.y.copy(), ukf.S.copy()
+        P = 0.5 * (ukf.P + ukf.P.T)  # P − K S Kᵀ drifts from symmetric by round-off
+        return ukf.x.copy(), P, ukf.y.copy(), self._nis_of(ukf.y, ukf.S)

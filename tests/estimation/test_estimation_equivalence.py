@@ -50,6 +50,9 @@ def test_batched_filter_matches_filterpy_reference(cfg):
         assert abs(r_fast.nis - r_stock.nis) <= 1e-6 * r_stock.nis
         _assert_same(fast, stock)
         ahead_fast, ahead_stock = fast.predicted(t_s + 0.01), stock.predicted(t_s + 0.01)
-        np.testing.assert_allclose(ahead_fast.position_ned_m, ahead_stock.position_ned_m, rtol=RTOL, atol=1e-12)
+        for name in ("position_ned_m", "velocity_ned_m_s", "rates_frd_rad_s", "force_ned_n", "torque_frd_nm"):
+            va, vb = getattr(ahead_fast, name), getattr(ahead_stock, name)
+            assert np.all(np.abs(va - vb) <= RTOL * (np.abs(vb) + 1e-3)), name
+        assert np.all(np.abs(ahead_fast.q_frd_to_ned - ahead_stock.q_frd_to_ned) <= RTOL)
     assert yaw_turned_rad > 2 * np.pi  # the run crossed ±π in yaw, so every reset was exercised there
     assert np.all(fast._x[ATT] == 0.0)  # after an update the error state is folded into q_ref

@@ -1,0 +1,211 @@
+"""ForceEstimator's lean pieces, each against the generic code StockUKF runs."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from filterpy.kalman import MerweScaledSigmaPoints
+
+from groundstation import frames
+from groundstation.estimation import ForceEstimator, StockUKF, model
+from groundstation.estimation.estimator import N_POINTS
+from groundstation.estimation.layout import ATT, FORCE, MEASURED, N_STATE, POS, RATES, TORQUE, VEL
+from groundstation.types import Pose
+from quadrotor_truth import Quadrotor
+
+RTOL = 1e-9
+
+
+def _random_covariance(rng, sigmas):
+    """A random SPD matrix with the given 1-σ and random correlations (condition up to ~1e3)."""
+    a = rng.normal(size=(N_STATE, N_STATE))
+    c = a @ a.T / N_STATE + 1e-3 * np.eye(N_STATE)
+    d = np.sqrt(np.diag(c))
+    return (c / np.outer(d, d)) * np.outer(sigmas, sigmas)
+
+
+def _random_state(rng, scale=1.0):
+    x = np.empty(N_STATE)
+    x[POS] = rng.normal(0.0, 2.0, 3)
+    x[VEL] = rng.normal(0.0, 1.0, 3) * scale
+    x[RATES] = rng.normal(0.0, 2.0, 3) * scale
+    x[ATT] = rng.normal(0.0, 0.05, 3) * scale
+    x[FORCE] = rng.normal(0.0, 1.0, 3)
+    x[TORQUE] = rng.normal(0.0, 0.02, 3)
+    return x
+
+
+def _pair(cfg, estimator_cfg=None):
+    e = estimator_cfg or cfg.estimator
+    fast, stock = ForceEstimator(cfg.vehicle, e), StockUKF(cfg.vehicle, e)
+    pose = Pose(0.0, np.zeros(3), frames.quat_from_euler(0.1, -0.2, 2.5))
+    fast.initialize(pose)
+    stock.initialize(pose)
+    return fast, stock
+
+
+def _assert_moments_equal(x_a, P_a, x_b, P_b):
+    sigma = np.sqrt(np.diag(P_b))
+    assert np.all(np.abs(x_a - x_b) <= RTOL * (np.abs(x_b) + 1e-3))
+    assert np.max(np.abs(P_a - P_b) / np.outer(sigma, sigma)) <= RTOL
+
+
+def _prior_sigmas(rng, e):
+    """Random 1-σ of a predicted state: the measured ones 0.5-5x the measurement noise."""
+    s = np.empty(N_STATE)
+    s[POS] = e.position_noise_m * rng.uniform(0.5, 5.0, 3)
+    s[ATT] = e.attitude_noise_rad * rng.uniform(0.5, 5.0, 3)
+    s[VEL] = rng.uniform(1e-3, 0.2, 3)
+    s[RATES] = rng.uniform(1e-3, 0.2, 3)
+    s[FORCE] = rng.uniform(0.01, 1.0, 3)
+    s[TORQUE] = rng.uniform(1e-4, 0.02, 3)
+    return s
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_closed_form_update_equals_the_unscented_update(cfg, seed):
+    """h(x) = x[M] is linear: the Kalman update in closed form is filterpy's unscented update.
+
+    (Priors much wider than the measurement, an update shrinking σ 1000x, cost both some digits
+    in P − K S Kᵀ, the stock one more: against an extended-precision update the closed form was
+    the closer of the two in every such case tried.)"""
+    rng = np.random.default_rng(seed)
+    fast, stock = _pair(cfg)
+    P = _random_covariance(rng, _prior_sigmas(rng, cfg.estimator))
+    x = _random_state(rng)
+    z = x[MEASURED] + rng.normal(0.0, 3.0, 6) * np.sqrt(np.diag(P)[MEASURED])
+    x_a, P_a, nu_a, nis_a = fast._update_moments(x.copy(), P.copy(), z.tolist())
+    x_b, P_b, nu_b, nis_b = stock._update_moments(x.copy(), P.copy(), z.copy())
+    _assert_moments_equal(x_a, P_a, x_b, P_b)
+    np.testing.assert_allclose(nu_a, nu_b, rtol=RTOL, atol=1e-15)
+    assert nis_a == pytest.approx(nis_b, rel=RTOL)
+    assert np.array_equal(P_a, P_a.T)  # exactly: the next Cholesky reads one half
+
+
+def test_update_of_an_indefinite_innovation_covariance_is_refused(cfg):
+    fast, _ = _pair(cfg)
+    with pytest.raises(np.linalg.LinAlgError):
+        fast._update_moments(np.zeros(N_STATE), -np.eye(N_STATE), [0.0] * 6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sigma_points_are_filterpys(cfg, seed):
+    rng = np.random.default_rng(seed)
+    fast, _ = _pair(cfg)
+    P = _random_covariance(rng, np.exp(rng.uniform(np.log(1e-4), 0.0, N_STATE)))
+    x = _random_state(rng)
+    e = cfg.estimator
+    expected = MerweScaledSigmaPoints(N_STATE, e.sigma_alpha, e.sigma_beta, e.sigma_kappa).sigma_points(x, P)
+    got = fast._draw_sigma_points(x, P).T
+    spread = np.sqrt(np.diag(P)) * 10.0  # the points are x ± up to √(n + λ) σ
+    assert np.all(np.abs(got - expected) <= 1e-12 * (np.abs(x) + spread))
+
+
+@pytest.mark.parametrize("seed,scale,dt_s", [(0, 1.0, 0.01), (1, 1.0, 0.004), (2, 10.0, 0.1),
+                                             (3, 30.0, 0.1), (4, 0.0, 0.01), (5, 1.0, 1e-4)])
+def test_batched_model_is_propagate(cfg, seed, scale, dt_s):
+    """SigmaPropagator against model.propagate point by point, from zero to large turns
+    (scale 30: δθ ~ 1.5 rad and rates ~ 60 rad/s), some points with exactly zero rotation."""
+    rng = np.random.default_rng(seed)
+    params = model.ModelParams.from_config(cfg.vehicle)
+    x = _random_state(rng, scale)
+    points = x[:, None] + rng.normal(0.0, 0.3, (N_STATE, N_POINTS)) * (scale + 1e-3)
+    points[:, 0] = x  # the mean comes first
+    points[ATT, 1:5] = 0.0
+    points[RATES, 3:7] = 0.0
+    points[TORQUE, 3:7] = 0.0
+    rates_cmd = np.zeros(3) if scale == 0.0 else rng.normal(0.0, 2.0, 3) * scale
+    thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
+    q_ref = frames.quat_from_euler(*rng.uniform(-np.pi, np.pi, 3))
+    prop = model.SigmaPropagator(params, N_POINTS)
+    prop.sigmas[:] = points
+    got, q_ref_next = prop.propagate(dt_s, thrust, rates_cmd, q_ref)
+    expected_q = model.reference_after(x, q_ref, dt_s, rates_cmd, params)
+    expected = model.propagate(points.T, dt_s, thrust, rates_cmd, q_ref, expected_q, params).T
+    np.testing.assert_allclose(q_ref_next, expected_q, rtol=0.0, atol=1e-14)
+    assert np.all(np.abs(got - expected) <= 1e-12 * (np.abs(expected) + 1e-3))
+
+
+def test_look_ahead_is_propagate_of_the_mean(cfg):
+    rng = np.random.default_rng(7)
+    params = model.ModelParams.from_config(cfg.vehicle)
+    mean_model = model.MeanModel(params)
+    for _ in range(20):
+        x = _random_state(rng)
+        q_ref = frames.quat_from_euler(*rng.uniform(-np.pi, np.pi, 3))
+        rates_cmd, dt_s, thrust = rng.normal(0.0, 2.0, 3), rng.uniform(1e-3, 0.05), rng.uniform(5.0, 15.0)
+        got_x, got_q = mean_model.look_ahead(x, q_ref, dt_s, thrust, rates_cmd)
+        q_next = model.reference_after(x, q_ref, dt_s, rates_cmd, params)
+        want_x = model.propagate(x[None], dt_s, thrust, rates_cmd, q_ref, q_next, params)[0]
+        want_q = frames.quat_normalize(frames.quat_mul(q_next, frames.quat_exp(want_x[ATT])))
+        assert np.all(np.abs(got_x - want_x) <= 1e-12 * (np.abs(want_x) + 1e-3))
+        np.testing.assert_allclose(got_q, want_q, rtol=0.0, atol=1e-14)
+
+
+def test_lean_quaternion_helpers_are_frames(cfg):
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        q_ref = frames.quat_normalize(rng.normal(size=4))
+        q = frames.quat_normalize(rng.normal(size=4))
+        dtheta = rng.normal(0.0, 0.5, 3) * rng.choice([0.0, 1e-12, 1.0])
+        np.testing.assert_allclose(model.attitude_error(q_ref, q),
+                                   frames.quat_log(frames.quat_mul(frames.quat_conj(q_ref), q)), atol=1e-14)
+        np.testing.assert_allclose(model.fold_attitude(q_ref, dtheta),
+                                   frames.quat_normalize(frames.quat_mul(q_ref, frames.quat_exp(dtheta))),
+                                   atol=1e-15)
+
+
+@pytest.mark.parametrize("dt_s", [1e-4, 0.01, 0.1, 1.0])
+def test_process_noise_terms_give_process_noise(cfg, dt_s):
+    t = model.process_noise_terms(cfg.estimator)
+    np.testing.assert_allclose(t[0] * dt_s + t[1] * dt_s**2 + t[2] * dt_s**3,
+                               model.process_noise(dt_s, cfg.estimator), rtol=1e-14, atol=0.0)
+
+
+def test_dt_cache_builds_once_per_dt_and_forgets_the_oldest():
+    built = []
+    cache = model.DtCache(lambda dt: built.append(dt) or [dt], size=3)
+    first = cache(0.01)
+    assert cache(0.01) is first and built == [0.01]
+    assert cache(0.01 + 1e-19) is first  # the same float
+    for dt in (0.02, 0.03, 0.04):  # a fourth distinct dt evicts 0.01
+        cache(dt)
+    cache(0.01)
+    assert built == [0.01, 0.02, 0.03, 0.04, 0.01]
+
+
+def test_negative_weights_take_the_general_unscented_transform(cfg):
+    """alpha = 0.5 makes W0 negative: no square-root weights, the plain weighted sum instead."""
+    e = dataclasses.replace(cfg.estimator, sigma_alpha=0.5)
+    fast, stock = _pair(cfg, e)
+    assert not fast._sqrt_weights
+    rng = np.random.default_rng(3)
+    vehicle = Quadrotor.from_config(cfg.vehicle)
+    vehicle.q_frd_to_ned = fast.state().q_frd_to_ned
+    vehicle.force_ned_n = np.array([0.3, -0.2, 0.5])
+    t_s = 0.0
+    for _ in range(60):
+        t_s += 0.01
+        thrust, rates = frames.GRAVITY_M_S2 + rng.normal(0.0, 0.5), rng.normal(0.0, 0.3, 3)
+        vehicle.step(0.01, thrust, rates, substeps=1)
+        pose = vehicle.pose(t_s, rng, 5e-4, 0.002)
+        for f in (fast, stock):
+            f.predict(t_s, thrust, rates)
+            f.update(pose)
+        a, b = fast.state(), stock.state()
+        x_a = np.concatenate((a.position_ned_m, a.velocity_ned_m_s, a.force_ned_n))
+        x_b = np.concatenate((b.position_ned_m, b.velocity_ned_m_s, b.force_ned_n))
+        _assert_moments_equal(x_a, fast.covariance, x_b, stock.covariance)
+
+
+def test_health_sees_any_non_finite_number(cfg):
+    fast, _ = _pair(cfg)
+    assert fast.state().healthy
+    fast._P[0, 5] = fast._P[5, 0] = 1e308  # finite off the diagonal: still healthy
+    assert fast.state().healthy
+    fast._P[0, 5] = np.inf
+    assert not fast.state().healthy
+    fast._P[0, 5] = fast._P[5, 0] = 0.0
+    assert fast.state().healthy
+    fast._q_ref[1] = np.nan
+    assert not fast.state().healthy
