@@ -60,10 +60,10 @@ class ForceEstimator(ErrorStateUKF):
         """filterpy's MerweScaledSigmaPoints.sigma_points(x, P), transposed (one point a column),
         into the propagator's buffer: x, then x ± the rows of U, Uᵀ U = (n + λ) P.
 
-        filterpy builds the 37 rows in a Python loop around scipy.linalg.cholesky: 122 µs here.
+        filterpy builds the 37 rows in a Python loop around scipy.linalg.cholesky: 125 µs here.
         The same points from LAPACK's dpotrf (the routine scipy.linalg.cholesky calls, without
-        its input checks) and two vectorized adds: 10 µs (27 µs with np.linalg.cholesky, whose
-        wrapper costs 4x the factorisation)."""
+        its input checks) and two vectorized adds: 17 µs; with np.linalg.cholesky 29 µs (its
+        wrapper costs several times the 18x18 factorisation)."""
         U, info = lapack.dpotrf(self._sigma_scale * P, lower=0, clean=1, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError("P is not positive definite")
