@@ -1,0 +1,26 @@
+"""The benchmark harness flies the real daemon and simulator and reads its figures back; the
+figures' values are the benchmark's business, their meaning and consistency are checked here."""
+
+from bench import scale
+from bench.fleet_flight import fly
+
+
+def test_a_measured_flight_reports_consistent_figures():
+    r = fly(2, 200.0, 2.0)
+    assert r["vehicles"] == 2 and r["sim_processes"] == 1
+    assert r["modes"] == ["position"]  # the window is all hover
+    # the ground station ticks on every mocap frame: 200 setpoints a second per vehicle
+    assert abs(r["rate_hz_min"] - 200.0) < 10.0 and abs(r["rate_hz_mean"] - 200.0) < 10.0
+    assert r["ticks"] >= 0.9 * 2 * 200 * r["window_s"]
+    assert 0.0 < r["tick_p50_ms"] <= r["tick_p99_ms"] <= r["tick_max_ms"]
+    assert 0.0 < r["cpu_percent"] < 200.0 and r["sim_cpu_percent"] > 0.0
+
+
+def test_holding_100_hz_needs_every_vehicle_at_rate_and_p99_below_5_ms():
+    rows = [{"vehicles": 1, "rate_hz_min": 100.0, "tick_p99_ms": 1.0},
+            {"vehicles": 4, "rate_hz_min": 99.5, "tick_p99_ms": 4.9},
+            {"vehicles": 16, "rate_hz_min": 97.0, "tick_p99_ms": 2.0},  # one vehicle short of rate
+            {"vehicles": 32, "rate_hz_min": 100.0, "tick_p99_ms": 7.0}]  # too slow
+    assert [scale.holds(r) for r in rows] == [True, True, False, False]
+    assert scale.max_vehicles(rows) == 4
+    assert scale.max_vehicles(rows[2:]) == 0
