@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import selectors
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -27,30 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from groundstation import flightlog
+from groundstation.tui.simproc import free_udp_ports
 
 VEHICLES_PER_SIM = 16
 READY_TIMEOUT_S = 30.0
 HOVER_TIMEOUT_S = 60.0
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def _free_port_block(count: int) -> int:
-    """A first port such that `count` consecutive UDP ports from it are free on 127.0.0.1."""
-    for _ in range(200):
-        base = random.randrange(20000, 60000 - count)
-        socks = []
-        try:
-            for port in range(base, base + count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no block of {count} free UDP ports")
 
 
 def cpu_seconds(pid: int) -> float:
@@ -86,7 +66,7 @@ def _readline(proc: subprocess.Popen, timeout_s: float) -> str:
 def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
     """Fly n vehicles at the mocap rate; the window's figures (see the module docstring)."""
     out = Path(tempfile.mkdtemp(prefix=f"bench-{n}v-{int(mocap_rate_hz)}hz-"))
-    mav_port, mocap_port = _free_port_block(n), _free_port_block(1)
+    mav_port, mocap_port = free_udp_ports(n), free_udp_ports(1)
     sims, daemon = [], None
     try:
         sims = _start_sims(n, mav_port, mocap_port, mocap_rate_hz, out)

@@ -21,7 +21,6 @@ import argparse
 import asyncio
 import json
 import os
-import random
 import socket
 import subprocess
 import sys
@@ -31,6 +30,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from groundstation.tui.simproc import free_udp_ports  # noqa: E402
 
 SETPOINT_HZ = 100.0
 OFFBOARD_MAIN = 6
@@ -91,25 +92,6 @@ def simulation_cost(seconds: float, scenario_name: str | None = None, truth: boo
 # ------------------------------------------------------------------------------------------------
 # 2. A fleet over UDP
 # ------------------------------------------------------------------------------------------------
-def _free_consecutive_udp_ports(n: int) -> int:
-    """A base port such that base..base+n-1 are free on 127.0.0.1 right now."""
-    for _ in range(200):
-        base = random.randint(20000, 60000 - n)
-        socks = []
-        try:
-            for port in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range")
-
-
 def _vehicle_configs(config, count: int, base_port: int, mocap_port: int, mocap_hz: float) -> list:
     from sim_bridge.params import override
 
@@ -128,7 +110,7 @@ async def _fleet_cost_async(count: int, window_s: float, separate: bool, odometr
     from sim_bridge.params import load_config
 
     config = load_config()
-    base = _free_consecutive_udp_ports(count + 1)
+    base = free_udp_ports(count + 1)
     mocap_port = base + count
     client = subprocess.Popen(
         [sys.executable, __file__, "--client", str(base), str(count), str(mocap_port), "--odometry" if odometry else "--no-odometry"],

@@ -14,30 +14,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_udp_port_block(count: int) -> int:
-    """A first port such that `count` consecutive loopback UDP ports from it are free."""
-    import random
-
-    for _ in range(100):
-        base = random.randrange(20000, 60000 - count)
-        socks = []
-        try:
-            for port in range(base, base + count):
-                socks.append(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
-                socks[-1].bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no {count} consecutive free UDP ports")
+from groundstation.tui.simproc import free_udp_port, free_udp_ports  # noqa: E402,F401  (the tests' one source of ports)
 
 
 class Procs:

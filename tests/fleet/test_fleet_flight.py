@@ -10,7 +10,7 @@ import pytest
 
 from groundstation import flightlog, report
 from groundstation.config import load
-from procs import REPO, Procs, free_udp_port_block, wait_status
+from procs import REPO, Procs, free_udp_ports, wait_status
 
 N = 4
 PUSHED = 3
@@ -24,7 +24,7 @@ def procs(tmp_path):
 
 
 def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp_path):
-    base = free_udp_port_block(N)
+    base = free_udp_ports(N)
     scenario = procs.scenario((8.0, 2.0, (1.0, 0.0, 0.0)))
     sim = subprocess.Popen(
         [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{base}",
@@ -135,7 +135,7 @@ def test_building_a_fleet_leaves_one_blas_thread():
 
     from groundstation.fleet import build
 
-    base = free_udp_port_block(2)
+    base = free_udp_ports(2)
     cfg = load(overrides=[f"link.url=udpin:127.0.0.1:{base}", "mocap.address=127.0.0.1:0"]).with_fleet(2)
     fleet = build(cfg, log=False)
     try:
