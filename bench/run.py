@@ -58,6 +58,24 @@ def run(quick: bool, say=print) -> dict:
     }
 
 
+def targets(result: dict) -> list[str]:
+    """The issue's goals against this run, one line each."""
+    est = result["ukf"]
+    worst = max(est["max_rel_diff_mean"], est["max_rel_diff_cov"])
+
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    return [
+        f"- estimator step ≥ 10× faster than stock filterpy at ≤ 1e-9 relative difference: "
+        f"{verdict(result['ukf_speedup'] >= 10 and worst <= 1e-9)} ({result['ukf_speedup']:.0f}×, {worst:.1e})",
+        f"- p99 tick latency ≤ 1 ms for one vehicle at 200 Hz mocap: {verdict(result['tick_p99_ms_200hz'] <= 1.0)} "
+        f"({result['tick_p99_ms_200hz']:.3f} ms)",
+        f"- ≥ 32 vehicles at 100 Hz each from one ground-station process: {verdict(result['max_vehicles_100hz'] >= 32)} "
+        f"(largest N measured holding 100 Hz with p99 < 5 ms: {result['max_vehicles_100hz']})",
+    ]
+
+
 def markdown(result: dict, command: str) -> str:
     from bench import scale, tick_latency, ukf
 
@@ -66,6 +84,7 @@ def markdown(result: dict, command: str) -> str:
         f"Machine: {result['machine']}.  ",
         f"Command: `{command}` ({result['duration_s']:.0f} s{', quick' if result['quick'] else ''}).  ",
         f"Date: {time.strftime('%Y-%m-%d')}.", "",
+        "## Targets", "", *targets(result), "",
         "## Estimator step (predict + update)", "", "```", ukf.table(result["ukf"]), "```", "",
         "## Tick latency: mocap datagram on the socket → SET_ATTITUDE_TARGET sent, inside the daemon", "",
         "```", tick_latency.table(result["tick_latency"]), "```", "",
@@ -88,9 +107,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_cli(args: argparse.Namespace) -> int:
     result = run(args.quick, say=lambda text: print(text, flush=True))
-    print(f"ukf_speedup {result['ukf_speedup']:.1f}x, tick p50/p99 at 200 Hz {result['tick_p50_ms_200hz']:.3f}/"
-          f"{result['tick_p99_ms_200hz']:.3f} ms, max vehicles at 100 Hz {result['max_vehicles_100hz']} "
-          f"({result['duration_s']:.0f} s)")
+    print("\n".join(targets(result)) + f"\n({result['duration_s']:.0f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
     if args.markdown:

@@ -24,3 +24,22 @@ def test_holding_100_hz_needs_every_vehicle_at_rate_and_p99_below_5_ms():
     assert [scale.holds(r) for r in rows] == [True, True, False, False]
     assert scale.max_vehicles(rows) == 4
     assert scale.max_vehicles(rows[2:]) == 0
+
+
+def test_the_report_names_the_machine_the_command_and_each_target():
+    from bench import run, ukf
+
+    est = ukf.run(60)
+    assert est["equal"] and est["ukf_speedup"] > 1.0
+    row = {"vehicles": 1, "mocap_rate_hz": 200.0, "window_s": 2.0, "rate_hz_min": 200.0, "rate_hz_mean": 200.0,
+           "tick_p50_ms": 0.5, "tick_p99_ms": 0.9, "tick_max_ms": 2.0, "ticks": 400, "cpu_percent": 20.0,
+           "sim_cpu_percent": 10.0, "sim_processes": 1, "modes": ["position"]}
+    result = {"machine": run.machine(), "quick": True, "duration_s": 1.0, "ukf": est, "ukf_speedup": est["ukf_speedup"],
+              "tick_latency": [row], "tick_p50_ms_200hz": 0.5, "tick_p99_ms_200hz": 0.9,
+              "scale": [dict(row, mocap_rate_hz=100.0, vehicles=4)], "max_vehicles_100hz": 4}
+    text = run.markdown(result, "groundstation bench --quick")
+    assert "cores" in result["machine"] and "`groundstation bench --quick`" in text
+    lines = run.targets(result)
+    assert "met (0.900 ms)" in lines[1] and "NOT met" in lines[2] and "N measured holding 100 Hz with p99 < 5 ms: 4" in lines[2]
+    for heading in ("## Estimator step", "## Tick latency", "## Scale"):
+        assert heading in text
