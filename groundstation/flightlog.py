@@ -70,11 +70,16 @@ class FlightLog:
         return time.strftime("flight-%Y%m%d-%H%M%S")
 
     def record(self, s: LoopStatus, vehicle: VehicleStatus, tick_latency_s: float = math.nan) -> None:
-        self._rows.append((s.t_s, s.mode.value, *s.position_ned_m, *s.velocity_ned_m_s,
-                           *s.reference_ned_m, *s.reference_velocity_ned_m_s, *s.force_ned_n,
-                           s.force_norm_n, s.thrust_norm, *s.rates_frd_rad_s, s.hover_thrust, s.nis,
-                           s.pose_age_s, int(vehicle.armed), vehicle.flight_mode, 1e3 * tick_latency_s))
-        if s.t_s - self._last_flush >= FLUSH_S:
+        self.record_values((s.t_s, s.mode.value, *s.position_ned_m, *s.velocity_ned_m_s,
+                            *s.reference_ned_m, *s.reference_velocity_ned_m_s, *s.force_ned_n,
+                            s.force_norm_n, s.thrust_norm, *s.rates_frd_rad_s, s.hover_thrust, s.nis,
+                            s.pose_age_s), vehicle, tick_latency_s)
+
+    def record_values(self, values: tuple, vehicle: VehicleStatus, tick_latency_s: float = math.nan) -> None:
+        """One row from the loop's numbers in column order up to pose_age_s (ControlLoop.log_values):
+        what the runtime records every tick, without a LoopStatus."""
+        self._rows.append((*values, int(vehicle.armed), vehicle.flight_mode, 1e3 * tick_latency_s))
+        if values[0] - self._last_flush >= FLUSH_S:
             self.flush()
 
     def event(self, t_s: float, text: str) -> None:

@@ -188,3 +188,53 @@ def mocap_to_ned(c: np.ndarray, position: np.ndarray, q_body_to_world: np.ndarra
     q_c = rotmat_to_quat(c)
     q = quat_mul(quat_mul(q_c, np.asarray(q_body_to_world, float)), quat_conj(q_c))
     return c @ np.asarray(position, float), quat_normalize(q)
+
+
+# ---- plain-float forms for the per-tick controller ---------------------------------------------
+# The same formulas as quat_mul / quat_normalize / quat_log / rotmat_to_quat above, on tuples of
+# Python floats: the controller calls a dozen of these per tick, and building a 3- or 4-element
+# numpy array costs more than the arithmetic (~1 µs each, against ~0.1 µs for a tuple).
+
+def quat_mul_f(a: tuple, b: tuple) -> tuple[float, float, float, float]:
+    """quat_mul for 4-tuples of floats."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def quat_normalize_f(q: tuple) -> tuple[float, float, float, float]:
+    """quat_normalize (w >= 0) for a 4-tuple of floats."""
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    n = -n if w / n < 0.0 else n
+    return (w / n, x / n, y / n, z / n)
+
+
+def quat_log_f(q: tuple) -> tuple[float, float, float]:
+    """quat_log for a 4-tuple of floats (normalized first, as quat_log does)."""
+    w, x, y, z = quat_normalize_f(q)
+    w = min(max(w, -1.0), 1.0)
+    s = math.sqrt(x * x + y * y + z * z)
+    scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
+    return (x * scale, y * scale, z * scale)
+
+
+def rotmat_to_quat_f(m00: float, m01: float, m02: float, m10: float, m11: float, m12: float,
+                     m20: float, m21: float, m22: float) -> tuple[float, float, float, float]:
+    """rotmat_to_quat for a matrix given as its nine floats, row by row."""
+    tr = m00 + m11 + m22
+    i = max(range(4), key=(tr, m00, m11, m22).__getitem__)
+    if i == 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif i == 1:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif i == 2:
+        s = 2.0 * math.sqrt(1.0 - m00 + m11 - m22)
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 - m00 - m11 + m22)
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    return quat_normalize_f(q)

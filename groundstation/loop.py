@@ -65,27 +65,34 @@ class CommandHistory:
     """Commands as sent, piecewise constant, so the estimator can use their exact time average."""
 
     def __init__(self):
-        self._items: deque[tuple[float, float, np.ndarray]] = deque()
+        # rates as a tuple of floats: mean() runs every tick, and numpy on 3-vectors costs more
+        # than the arithmetic (the same operations in the same order: the same numbers)
+        self._items: deque[tuple[float, float, tuple[float, float, float]]] = deque()
 
-    def append(self, t_s: float, thrust_norm: float, rates_frd_rad_s: np.ndarray) -> None:
-        self._items.append((t_s, thrust_norm, rates_frd_rad_s))
+    def append(self, t_s: float, thrust_norm: float, rates_frd_rad_s) -> None:
+        rates = rates_frd_rad_s.tolist() if isinstance(rates_frd_rad_s, np.ndarray) else rates_frd_rad_s
+        self._items.append((t_s, thrust_norm, tuple(float(v) for v in rates)))
 
-    def mean(self, t0_s: float, t1_s: float) -> tuple[float, np.ndarray]:
+    def mean(self, t0_s: float, t1_s: float) -> tuple[float, tuple[float, float, float]]:
         """Time-average of (thrust_norm, rates) over [t0, t1]; drops what is older than t0."""
-        while len(self._items) > 1 and self._items[1][0] <= t0_s:
-            self._items.popleft()
-        if not self._items or t1_s <= t0_s:
-            return (self._items[-1][1], self._items[-1][2]) if self._items else (0.0, np.zeros(3))
-        thrust, rates, total = 0.0, np.zeros(3), 0.0
-        for i, (t, u, w) in enumerate(self._items):
+        items = self._items
+        while len(items) > 1 and items[1][0] <= t0_s:
+            items.popleft()
+        if not items or t1_s <= t0_s:
+            return (items[-1][1], items[-1][2]) if items else (0.0, (0.0, 0.0, 0.0))
+        thrust, rx, ry, rz, total = 0.0, 0.0, 0.0, 0.0, 0.0
+        last = len(items) - 1
+        for i, (t, u, (wx, wy, wz)) in enumerate(items):
             start = max(t, t0_s) if i else t0_s
-            end = self._items[i + 1][0] if i + 1 < len(self._items) else t1_s
+            end = items[i + 1][0] if i < last else t1_s
             span = min(end, t1_s) - start
             if span > 0:
                 thrust += u * span
-                rates = rates + w * span
+                rx, ry, rz = rx + wx * span, ry + wy * span, rz + wz * span
                 total += span
-        return (thrust / total, rates / total) if total > 0 else (self._items[-1][1], self._items[-1][2])
+        if total > 0:
+            return thrust / total, (rx / total, ry / total, rz / total)
+        return items[-1][1], items[-1][2]
 
 
 class ControlLoop:
@@ -310,7 +317,8 @@ class ControlLoop:
                 self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
                                if self.admittance_enabled else "position hold")
         elif self.mode in (Mode.POSITION, Mode.INTERACTION):
-            norm = float(np.linalg.norm(force))
+            fx, fy, fz = force.tolist()
+            norm = math.sqrt(fx * fx + fy * fy + fz * fz)
             self._check_force(now_s, norm)
             listening = self.admittance_enabled and not self._force_fault and self._estimator_bad_since is None
             interacting = self.switching.update(now_s, norm) if listening else False
@@ -457,6 +465,31 @@ class ControlLoop:
             poses_fused=self.poses_fused, poses_rejected=sum(self.gate.rejected.values()),
             tilt_deg=math.degrees(self._tilt), failsafe_reason=self.failsafe_reason,
         )
+
+    def log_values(self, now_s: float) -> tuple:
+        """The flight log's numbers of status(now_s), as Python floats in its column order
+        (t_s, mode, x y z, vx vy vz, xr yr zr, vxr vyr vzr, fx fy fz, |f|, thrust, p q r,
+        hover_thrust, nis, pose_age_s): the same values without building a LoopStatus and its
+        array copies, which the log would otherwise do on every tick."""
+        if self._est is None and self._est_t_s is not None:  # fused a pose but not ticked yet
+            self._pred, self._est = self.estimator.predicted(now_s), self.estimator.state()
+        st, est = self._pred, self._est
+        a, cmd = self.admittance, self._last_cmd
+        if est is None:
+            pos = vel = force = (0.0, 0.0, 0.0)
+            force_norm = 0.0
+        else:
+            pos, vel = st.position_ned_m.tolist(), st.velocity_ned_m_s.tolist()
+            if self.mode in (Mode.IDLE, Mode.LANDED):  # f̂ is then the floor's reaction: not shown
+                force, force_norm = (0.0, 0.0, 0.0), 0.0
+            else:
+                force = (est.force_ned_n - self.force_offset_ned_n).tolist()
+                force_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
+        rates = cmd.rates_frd_rad_s
+        return (now_s, self.mode.value, *pos, *vel, *a.position_ned_m.tolist(), *a.velocity_ned_m_s.tolist(),
+                *force, force_norm, cmd.thrust_norm,
+                *(rates.tolist() if isinstance(rates, np.ndarray) else rates), self.hover_thrust,
+                float(self._nis), now_s - self._last_pose_t_s)
 
 
 def _fmt(v: np.ndarray) -> str:

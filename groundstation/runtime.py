@@ -10,6 +10,7 @@ than the ticks they guard). Everything the faces
 from __future__ import annotations
 
 import asyncio
+import gc
 import math
 import time
 from typing import Callable
@@ -74,6 +75,7 @@ class Runtime:
         self._was_flying = False
         self.ticks = 0
         self.latency = LatencyWindow()
+        self._forward_odometry = cfg.link.forward_odometry and getattr(mocap, "forwards_as_vision", True)
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def start(self) -> None:
@@ -87,6 +89,10 @@ class Runtime:
             self.link.status.hover_thrust_param = hover
         else:
             self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
+        # what exists by now (modules, config, tables) lives as long as the process: out of the
+        # collector's generations, so an occasional full collection in the middle of a tick costs
+        # microseconds instead of ~20 ms (measured with the daemon's imports), and gen-1 ones ~0.5 ms less
+        gc.freeze()
         self._guarding = True
         self._arm_watchdog(1.5 * self._watchdog_period_s)
 
@@ -170,12 +176,35 @@ class Runtime:
 
     # ---- the tick ---------------------------------------------------------------------------
     async def _pose_task(self) -> None:
-        async for pose in self.mocap:
-            self._tick(pose)
-            # never the vehicle's own estimate back to it as external vision
-            if self.cfg.link.forward_odometry and getattr(self.mocap, "forwards_as_vision", True):
-                self.link.send_pose(pose)
-            self._first_pose.set()
+        set_consumer = getattr(self.mocap, "set_consumer", None)
+        if set_consumer is None:
+            async for pose in self.mocap:
+                self._on_pose(pose)
+            return
+        # the adapter calls us from its socket callback (no queue hop, no task switch per pose); this
+        # task only waits, and ends with a tick's exception as the loop above would
+        failed = asyncio.get_running_loop().create_future()
+
+        def consume(pose) -> None:
+            try:
+                self._on_pose(pose)
+            except Exception as exc:
+                set_consumer(None)
+                if not failed.done():
+                    failed.set_exception(exc)
+
+        set_consumer(consume)
+        try:
+            await failed
+        finally:
+            set_consumer(None)
+
+    def _on_pose(self, pose) -> None:
+        self._tick(pose)
+        # never the vehicle's own estimate back to it as external vision
+        if self._forward_odometry:
+            self.link.send_pose(pose)
+        self._first_pose.set()
 
     def _arm_watchdog(self, delay_s: float) -> None:
         if self._watchdog is not None:
@@ -199,7 +228,7 @@ class Runtime:
             self._arm_watchdog(self._watchdog_period_s if pose is None else 1.5 * self._watchdog_period_s)
         self.ticks += 1
         if self.log is not None:
-            self.log.record(self.loop.status(now), self.link.status, latency_s)
+            self.log.record_values(self.loop.log_values(now), self.link.status, latency_s)
         self._supervise(now)
         self._drain_events()
 

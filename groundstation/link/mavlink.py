@@ -18,14 +18,19 @@ from it (the flight log's .tlog). Several vehicles may share one connection (`Ma
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import math
 import os
+import struct
 import time
 from collections.abc import MutableMapping
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
 
+from fastcrc.crc16 import mcrf4xx  # noqa: E402  (what pymavlink's own CRC uses)
 from pymavlink import mavutil  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 from groundstation.config import Config  # noqa: E402
 from groundstation.link import px4  # noqa: E402
@@ -40,6 +45,56 @@ ACK_TIMEOUT_S = 0.5
 ACK_RETRIES = 3
 MAX_DATAGRAMS_PER_WAKEUP = 100
 SIGNING_LINK_ID = 0
+
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid low 16, high 8
+_CRC = struct.Struct("<H")
+_SIGN_TAIL = struct.Struct("<BQ")  # link id, then the 48-bit timestamp (its first 6 bytes)
+_SETPOINT_PAYLOAD = mavlink.MAVLink_set_attitude_target_message.unpacker  # wire order: "<I4fffffBBB"
+_ODOMETRY_HEAD = struct.Struct("<Q7f")  # time_usec, x, y, z, q: ODOMETRY's payload up to q (wire order)
+
+
+class FrameEncoder:
+    """pymavlink's `MAVLink.send(msg)` for one message type, without building the message object.
+
+    pymavlink spends ~40 µs (SET_ATTITUDE_TARGET) to ~60 µs (ODOMETRY) per frame on its generic
+    path (message object, header object, bytearray appends); the two messages of every control
+    tick are packed here instead, byte for byte as `MAVLink_message._pack` does in MAVLink 2:
+    trailing zeros of the payload cut (at least one byte left), CRC with the message's crc_extra,
+    the connection's sequence number and counters, and, with signing on (`mav.signing`, set up by
+    link.signing), the same 13-byte signature: link id, 48-bit timestamp, SHA-256(key + frame)[:6],
+    the timestamp then advanced by one. tests/safety/test_fast_encoders.py compares both.
+    """
+
+    __slots__ = ("msg_id", "_extra", "_id_low", "_id_high")
+
+    def __init__(self, msg_class):
+        self.msg_id = msg_class.id
+        self._extra = bytes([msg_class.crc_extra])
+        self._id_low, self._id_high = msg_class.id & 0xFFFF, msg_class.id >> 16
+
+    def frame(self, mav, payload: bytes) -> bytes:
+        """The frame for `payload` (the full wire-order payload); advances seq, counters, signing."""
+        payload = payload.rstrip(b"\0") or b"\0"  # MAVLink 2 payload truncation
+        signing = mav.signing
+        signed = signing.sign_outgoing
+        buf = _HEADER_V2.pack(mavlink.PROTOCOL_MARKER_V2, len(payload), mavlink.MAVLINK_IFLAG_SIGNED if signed else 0,
+                              0, mav.seq, mav.srcSystem, mav.srcComponent, self._id_low, self._id_high) + payload
+        buf += _CRC.pack(mcrf4xx(self._extra, mcrf4xx(memoryview(buf)[1:], 0xFFFF)))
+        if signed:
+            buf += _SIGN_TAIL.pack(signing.link_id, signing.timestamp)[:7]
+            buf += hashlib.sha256(signing.secret_key + buf).digest()[:6]
+            signing.timestamp += 1
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
+        return buf
+
+
+SETPOINT_ENCODER = FrameEncoder(mavlink.MAVLink_set_attitude_target_message)
+ODOMETRY_ENCODER = FrameEncoder(mavlink.MAVLink_odometry_message)
+# pymavlink picks MAVLink 1 or 2 once, at import (MAVLINK20 above): the encoders only know 2
+FAST_ENCODING = float(mavlink.WIRE_PROTOCOL_VERSION) == 2.0
 
 
 class FanOut(MutableMapping):
@@ -198,10 +253,13 @@ class MavlinkPort:
         return True
 
     def _on_sent(self, msg) -> None:
-        target = getattr(msg, "target_system", 0)
+        self.sent_frame(getattr(msg, "target_system", 0), bytes(msg.get_msgbuf()))
+
+    def sent_frame(self, target_system: int, frame: bytes) -> None:
+        """A frame we sent, to the .tlog of the links it was for (target 0: all of them)."""
         for link in self.links.values():
-            if link.on_frame is not None and target in (0, link.target[0]):
-                link.on_frame(bytes(msg.get_msgbuf()))
+            if link.on_frame is not None and target_system in (0, link.target[0]):
+                link.on_frame(frame)
 
 
 class MavlinkLink:
@@ -224,6 +282,7 @@ class MavlinkLink:
         self._params: dict[str, asyncio.Future] = {}
         self._heartbeat_seen = asyncio.Event()
         self._odo_cov = odometry_pose_covariance(cfg, math.nan)
+        self._odo_tail = _odometry_tail(self._odo_cov)
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def connect(self) -> None:
@@ -287,25 +346,44 @@ class MavlinkLink:
         return int((time.monotonic() - self._boot_s) * 1000) & 0xFFFFFFFF
 
     def send(self, cmd: Command) -> bool:
-        values = (cmd.thrust_norm, *cmd.rates_frd_rad_s)
+        rates = cmd.rates_frd_rad_s
+        p, q, r = rates.tolist() if type(rates) is np.ndarray else (float(v) for v in rates)
+        thrust = float(cmd.thrust_norm)
         # the last line of defence: nothing non-finite or out of range ever reaches the autopilot
-        if not all(math.isfinite(v) for v in values) or not 0.0 <= cmd.thrust_norm <= 1.0:
+        # (thrust in [0, 1] is finite; a NaN fails the comparison)
+        if not (0.0 <= thrust <= 1.0 and math.isfinite(p) and math.isfinite(q) and math.isfinite(r)):
             self.status.counters["rejected_setpoints"] += 1
             return False
-        p, q, r = (float(v) for v in cmd.rates_frd_rad_s)
-        self._conn.mav.set_attitude_target_send(
-            self._boot_ms(), *self.target, IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0], p, q, r,
-            float(cmd.thrust_norm))
+        if FAST_ENCODING:
+            conn = self._conn
+            sysid, compid = self.target
+            frame = SETPOINT_ENCODER.frame(conn.mav, _SETPOINT_PAYLOAD.pack(
+                self._boot_ms(), 1.0, 0.0, 0.0, 0.0, p, q, r, thrust, sysid, compid, IGNORE_ATTITUDE))
+            conn.write(frame)
+            self._port.sent_frame(sysid, frame)
+        else:
+            self._conn.mav.set_attitude_target_send(
+                self._boot_ms(), *self.target, IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0], p, q, r, thrust)
         self.status.counters["setpoints_sent"] += 1
         return True
 
     def send_pose(self, pose: Pose) -> None:
         p, q = pose.position_ned_m, pose.q_frd_to_ned
-        nan = math.nan
-        self._conn.mav.odometry_send(
-            int(time.time() * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-            float(p[0]), float(p[1]), float(p[2]), [float(v) for v in q], nan, nan, nan, nan, nan, nan,
-            self._odo_cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
+        x, y, z = p.tolist() if type(p) is np.ndarray else (float(v) for v in p)
+        qw, qx, qy, qz = q.tolist() if type(q) is np.ndarray else (float(v) for v in q)
+        time_usec = int(time.time() * 1e6)
+        if FAST_ENCODING:
+            # everything after q is the same in every frame: packed once (_odometry_tail)
+            frame = ODOMETRY_ENCODER.frame(
+                self._conn.mav, _ODOMETRY_HEAD.pack(time_usec, x, y, z, qw, qx, qy, qz) + self._odo_tail)
+            self._conn.write(frame)
+            self._port.sent_frame(0, frame)  # ODOMETRY has no target: every link's .tlog, as pymavlink's callback
+        else:
+            nan = math.nan
+            self._conn.mav.odometry_send(
+                time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                x, y, z, [qw, qx, qy, qz], nan, nan, nan, nan, nan, nan,
+                self._odo_cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
         self.status.counters["odometry_sent"] += 1
 
     async def command(self, command: int, *params: float) -> int | None:
@@ -359,3 +437,13 @@ class MavlinkLink:
             finally:
                 self._params.pop(name, None)
         return None
+
+
+def _odometry_tail(pose_covariance) -> bytes:
+    """ODOMETRY's payload after q, which never changes: velocity and rates unknown (NaN), the pose
+    covariance, velocity covariance unknown, frames, reset counter 0, estimator VISION, quality 100.
+    The wire order of MAVLink_odometry_message.unpacker ("<Qfff4fffffff21f21fBBBBb") after q."""
+    nan = math.nan
+    return struct.pack("<6f21f21fBBBBb", *([nan] * 6), *pose_covariance, *([nan] * 21),
+                       mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 0,
+                       mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)

@@ -94,3 +94,8 @@ class PoseQueue:
 
     async def get(self) -> Pose:
         return await self._queue.get()
+
+    def take(self) -> Pose | None:
+        """The oldest pose waiting, taken out (None if none): for a consumer called directly from the
+        socket callback (see SimMocap.set_consumer), the same newest-wins poses `get` would hand out."""
+        return None if self._queue.empty() else self._queue.get_nowait()

@@ -12,7 +12,7 @@ import socket
 import struct
 import sys
 import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -62,6 +62,13 @@ class SimMocap:
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._last_seq: dict[str, int] = {}
+        self._consumer: Callable[[Pose], None] | None = None
+
+    def set_consumer(self, consumer: Callable[[Pose], None] | None) -> None:
+        """Hand the poses to `consumer` from the socket callback, once the wake-up's datagrams are
+        read (the same newest-wins poses the async iterator gives), instead of through the iterator:
+        no queue hop and task switch per pose (~10 µs and a little latency); None: back to the iterator."""
+        self._consumer = consumer
 
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -85,6 +92,14 @@ class SimMocap:
             self._sock = None
 
     def _on_readable(self) -> None:
+        self._read_datagrams()
+        while self._consumer is not None:  # re-read: a consumer that fails detaches itself
+            pose = self._queue.take()
+            if pose is None:
+                break
+            self._consumer(pose)
+
+    def _read_datagrams(self) -> None:
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
                 data, ancdata, _, _ = self._sock.recvmsg(2048, ANCILLARY_BYTES)
