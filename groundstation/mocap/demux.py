@@ -3,13 +3,16 @@
 A motion-capture system streams every rigid body from one socket; the demultiplexer runs one
 adapter for all the fleet's bodies and hands each pose to the view of its body. A view is itself a
 `MocapAdapter` (start, async iteration, stats, close), so the runtime of each vehicle does not know
-it shares the stream. Per-body stats (rate, latency) are the view's; what belongs to the stream
+it shares the stream. When the adapter can call a consumer from its socket callback
+(`set_consumer`, as `SimMocap` does), poses go straight through to each vehicle's runtime, with no
+queue or task switch per pose; otherwise one task pumps the adapter's iterator. Per-body stats (rate, latency) are the view's; what belongs to the stream
 (malformed packets, foreign bodies, sequence gaps) stays in the shared adapter's stats.
 """
 
 from __future__ import annotations
 
 import asyncio
+from typing import Callable
 
 from groundstation.mocap.base import MocapAdapter, MocapStats, PoseQueue
 from groundstation.types import Pose
@@ -20,6 +23,7 @@ class MocapDemux:
         self.adapter = adapter
         self._views: dict[str, BodyView] = {}
         self._task: asyncio.Task | None = None
+        self._running = False
         self._start_lock = asyncio.Lock()
         self._open = 0
 
@@ -32,23 +36,34 @@ class MocapDemux:
     async def _start(self) -> None:
         async with self._start_lock:
             self._open += 1
-            if self._task is None:
+            if not self._running:
                 await self.adapter.start()
-                self._task = asyncio.create_task(self._pump())
+                self._running = True
+                set_consumer = getattr(self.adapter, "set_consumer", None)
+                if set_consumer is not None:
+                    set_consumer(self._dispatch)
+                else:
+                    self._task = asyncio.create_task(self._pump())
 
     def _release(self) -> None:
         self._open -= 1
-        if self._open <= 0 and self._task is not None:
-            self._task.cancel()
-            self._task = None
+        if self._open <= 0 and self._running:
+            self._running = False
+            if self._task is not None:
+                self._task.cancel()
+                self._task = None
+            else:
+                self.adapter.set_consumer(None)
             self.adapter.close()
 
+    def _dispatch(self, pose: Pose) -> None:
+        view = self._views.get(pose.body)
+        if view is not None:
+            view._put(pose)
+
     async def _pump(self) -> None:
-        views = self._views
         async for pose in self.adapter:
-            view = views.get(pose.body)
-            if view is not None:
-                view._put(pose)
+            self._dispatch(pose)
 
 
 class BodyView:
@@ -61,6 +76,12 @@ class BodyView:
         self._demux = demux
         self._queue = PoseQueue()
         self._started = False
+        self._consumer: Callable[[Pose], None] | None = None
+
+    def set_consumer(self, consumer: Callable[[Pose], None] | None) -> None:
+        """Hand this body's poses to `consumer` as they arrive instead of through the iterator
+        (None: back to the iterator); the consumer runs in the shared stream's callback."""
+        self._consumer = consumer
 
     async def start(self) -> None:
         await self._demux._start()
@@ -74,7 +95,10 @@ class BodyView:
     def _put(self, pose: Pose) -> None:
         latency = pose.received_s - pose.t_s
         self.stats.record(pose.received_s, latency if pose.t_s != pose.received_s else None)
-        self._queue.put(pose)
+        if self._consumer is not None:
+            self._consumer(pose)
+        else:
+            self._queue.put(pose)
 
     @property
     def shared_stats(self) -> MocapStats:
