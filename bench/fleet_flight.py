@@ -7,6 +7,8 @@ hovers, a window of `window_s` is measured:
   receive time to its SET_ATTITUDE_TARGET leaving the socket, timed inside the daemon);
 - control rate per vehicle: setpoints per second (flight-log rows in the window);
 - CPU share of the daemon process (and of the simulators) from /proc/PID/stat over the window.
+A fleet the ground station cannot fly (every vehicle must reach hover first) is a row with
+`failed` saying why (its own failsafe's words, e.g. mocap poses too old to fuse), not an error.
 """
 
 from __future__ import annotations
@@ -28,6 +30,10 @@ from groundstation import flightlog
 from groundstation.tui.simproc import free_udp_ports
 
 VEHICLES_PER_SIM = 16
+
+
+class FleetFailed(RuntimeError):
+    """The ground station did not get every vehicle to hover."""
 READY_TIMEOUT_S = 30.0
 HOVER_TIMEOUT_S = 60.0
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -75,7 +81,10 @@ def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
              "--mocap", f"sim:127.0.0.1:{mocap_port}", "--set", f"link.url=udpin:127.0.0.1:{mav_port}",
              "--set", f"log.dir={out}"],
             stdout=subprocess.PIPE, stderr=open(out / "daemon.err", "w"), text=True)
-        _wait_hovering(daemon, n, out)
+        try:
+            _wait_hovering(daemon, n, out)
+        except FleetFailed as exc:
+            return {"vehicles": n, "mocap_rate_hz": mocap_rate_hz, "failed": str(exc)}
         t0, cpu0 = time.monotonic(), cpu_seconds(daemon.pid)
         sim_cpu0 = [cpu_seconds(p.pid) for p in sims]
         while time.monotonic() < t0 + window_s:
@@ -109,7 +118,7 @@ def _wait_hovering(daemon: subprocess.Popen, n: int, out: Path) -> None:
     deadline = time.monotonic() + HOVER_TIMEOUT_S
     while time.monotonic() < deadline:
         if daemon.poll() is not None:
-            raise RuntimeError(f"the daemon exited ({daemon.returncode}): {(out / 'daemon.err').read_text()[-800:]}")
+            raise FleetFailed(_why(out, f"the daemon exited ({daemon.returncode})"))
         line = _readline(daemon, 1.0)
         if not line.startswith("{"):
             continue
@@ -117,7 +126,15 @@ def _wait_hovering(daemon: subprocess.Popen, n: int, out: Path) -> None:
         modes[snap["sysid"]] = snap["mode"]
         if len(modes) == n and all(m == "position" for m in modes.values()):
             return
-    raise RuntimeError(f"not all {n} vehicles hovering after {HOVER_TIMEOUT_S:.0f} s: {modes}")
+    raise FleetFailed(_why(out, f"not all {n} vehicles hovering after {HOVER_TIMEOUT_S:.0f} s"))
+
+
+def _why(out: Path, default: str) -> str:
+    """The daemon's first failsafe or error line, without its time stamp."""
+    for line in (out / "daemon.err").read_text().splitlines():
+        if "failsafe" in line or "error" in line:
+            return line.split("] ", 1)[-1]
+    return default
 
 
 def _figures(out: Path, n: int, rate_hz: float, t0: float, t1: float, cpu: float, sim_cpu: float,

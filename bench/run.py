@@ -53,7 +53,7 @@ def run(quick: bool, say=print) -> dict:
         "machine": machine(), "quick": quick, "duration_s": round(time.monotonic() - started, 1),
         "ukf": est, "ukf_speedup": est["ukf_speedup"],
         "tick_latency": latency,
-        "tick_p50_ms_200hz": by_rate[200.0]["tick_p50_ms"], "tick_p99_ms_200hz": by_rate[200.0]["tick_p99_ms"],
+        "tick_p50_ms_200hz": by_rate[200.0].get("tick_p50_ms"), "tick_p99_ms_200hz": by_rate[200.0].get("tick_p99_ms"),
         "scale": fleets, "max_vehicles_100hz": scale.max_vehicles(fleets),
     }
 
@@ -69,8 +69,9 @@ def targets(result: dict) -> list[str]:
     return [
         f"- estimator step ≥ 10× faster than stock filterpy at ≤ 1e-9 relative difference: "
         f"{verdict(result['ukf_speedup'] >= 10 and worst <= 1e-9)} ({result['ukf_speedup']:.0f}×, {worst:.1e})",
-        f"- p99 tick latency ≤ 1 ms for one vehicle at 200 Hz mocap: {verdict(result['tick_p99_ms_200hz'] <= 1.0)} "
-        f"({result['tick_p99_ms_200hz']:.3f} ms)",
+        f"- p99 tick latency ≤ 1 ms for one vehicle at 200 Hz mocap: "
+        + (f"{verdict(p99 <= 1.0)} ({p99:.3f} ms)" if (p99 := result["tick_p99_ms_200hz"]) is not None
+           else "NOT met (the flight did not reach hover)"),
         f"- ≥ 32 vehicles at 100 Hz each from one ground-station process: {verdict(result['max_vehicles_100hz'] >= 32)} "
         f"(largest N measured holding 100 Hz with p99 < 5 ms: {result['max_vehicles_100hz']})",
     ]

@@ -20,7 +20,8 @@ def run(window_s: float = 10.0, sizes=FLEET_SIZES) -> list[dict]:
 
 
 def holds(row: dict) -> bool:
-    return row["rate_hz_min"] >= HOLDS_RATE_FRACTION * RATE_HZ and row["tick_p99_ms"] < HOLDS_P99_MS
+    return (not row.get("failed") and row.get("modes", ["position"]) == ["position"]
+            and row["rate_hz_min"] >= HOLDS_RATE_FRACTION * RATE_HZ and row["tick_p99_ms"] < HOLDS_P99_MS)
 
 
 def max_vehicles(rows: list[dict]) -> int:
@@ -31,9 +32,13 @@ def max_vehicles(rows: list[dict]) -> int:
 def table(rows: list[dict]) -> str:
     lines = ["  N | rate Hz min / mean | p50 ms | p99 ms | max ms | daemon CPU % | sim CPU % (procs) | holds",
              "----|--------------------|--------|--------|--------|--------------|-------------------|------"]
-    lines += [f" {r['vehicles']:2d} | {r['rate_hz_min']:7.1f} / {r['rate_hz_mean']:6.1f}   | {r['tick_p50_ms']:6.3f} "
-              f"| {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:12.1f} "
-              f"| {r['sim_cpu_percent']:8.1f} ({r['sim_processes']})     | {'yes' if holds(r) else 'no'}" for r in rows]
+    for r in rows:
+        if r.get("failed"):
+            lines.append(f" {r['vehicles']:2d} | did not reach hover: {r['failed']}")
+            continue
+        lines.append(f" {r['vehicles']:2d} | {r['rate_hz_min']:7.1f} / {r['rate_hz_mean']:6.1f}   | {r['tick_p50_ms']:6.3f} "
+                     f"| {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:12.1f} "
+                     f"| {r['sim_cpu_percent']:8.1f} ({r['sim_processes']})     | {'yes' if holds(r) else 'no'}")
     lines.append(f"largest N holding {RATE_HZ:.0f} Hz with p99 < {HOLDS_P99_MS:g} ms: {max_vehicles(rows)}")
     return "\n".join(lines)
 

@@ -43,3 +43,14 @@ def test_the_report_names_the_machine_the_command_and_each_target():
     assert "met (0.900 ms)" in lines[1] and "NOT met" in lines[2] and "N measured holding 100 Hz with p99 < 5 ms: 4" in lines[2]
     for heading in ("## Estimator step", "## Tick latency", "## Scale"):
         assert heading in text
+
+
+def test_a_fleet_that_cannot_be_flown_is_a_row_saying_why():
+    from bench import tick_latency
+
+    row = {"vehicles": 64, "mocap_rate_hz": 100.0, "failed": "v3: failsafe: no mocap pose for 0.12 s; PX4 AUTO.LAND"}
+    assert not scale.holds(row) and scale.max_vehicles([row]) == 0
+    assert "did not reach hover: v3: failsafe" in scale.table([row])
+    assert "did not reach hover" in tick_latency.table([row])
+    # a fleet that hovered but left hover inside the window does not hold either
+    assert not scale.holds({"vehicles": 8, "rate_hz_min": 100.0, "tick_p99_ms": 1.0, "modes": ["failsafe", "position"]})
