@@ -25,6 +25,8 @@ from groundstation.mocap.base import MocapAdapter
 from groundstation.types import Mode
 
 STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 wants > 2 Hz for 1 s before it accepts OFFBOARD
+MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_ACCEPTED = 511, 0
+TRIMMED_STREAMS = ((30, "ATTITUDE"), (31, "ATTITUDE_QUATERNION"), (32, "LOCAL_POSITION_NED"))  # MAVLink ids
 
 
 class FlightError(RuntimeError):
@@ -89,6 +91,8 @@ class Runtime:
             self.link.status.hover_thrust_param = hover
         else:
             self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
+        if self.cfg.link.telemetry_hz > 0 and not hasattr(self.mocap, "bind_link"):
+            self._spawn(self._trim_telemetry(self.cfg.link.telemetry_hz))
         # what exists by now (modules, config, tables) lives as long as the process: out of the
         # collector's generations, so an occasional full collection in the middle of a tick costs
         # microseconds instead of ~20 ms (measured with the daemon's imports), and gen-1 ones ~0.5 ms less
@@ -252,6 +256,17 @@ class Runtime:
                 self._was_flying = False
                 self._disarm_task = None
                 self._landed.set()
+
+    async def _trim_telemetry(self, rate_hz: float) -> None:
+        """The vehicle's attitude and position streams at `rate_hz`: an external mocap flies the
+        vehicle, these only go to the log (`[link] telemetry_hz`)."""
+        names = []
+        for msg_id, name in TRIMMED_STREAMS:
+            if await self.link.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz) == MAV_RESULT_ACCEPTED:
+                names.append(name)
+        refused = [name for _, name in TRIMMED_STREAMS if name not in names]
+        self._event(f"telemetry {', '.join(names) or 'none'} at {rate_hz:g} Hz"
+                    + (f" ({', '.join(refused)} refused by the vehicle)" if refused else ""))
 
     async def _ask_px4_land(self) -> None:
         ok = await self.link.land()

@@ -31,3 +31,14 @@ def test_demo_push_over_udp_between_processes(tmp_path):
     image = matplotlib.image.imread(png)
     assert image.shape[0] > 600 and image.shape[1] > 800
     assert image[..., :3].std() > 0.05  # drawn, not blank
+
+    # the vehicle's attitude and position streams, not flown on, came down to [link] telemetry_hz
+    assert "telemetry ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED at 10 Hz" in events
+    from pymavlink import mavutil
+
+    tlog = mavutil.mavlink_connection(str(next(tmp_path.glob("demo-*/flight.tlog"))), dialect="common")
+    stamps = []
+    while (msg := tlog.recv_match(type="ATTITUDE")) is not None:
+        stamps.append(msg._timestamp)
+    late = [t for t in stamps if t > stamps[-1] - 10.0]  # the last 10 s, long after the request
+    assert 9.0 <= len(late) / 10.0 <= 11.0

@@ -34,7 +34,7 @@ def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp
     procs.children.append(sim)
     assert sim.stdout.readline().startswith("sim-vehicle ready")
     daemon = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--json", "--duration", "22",
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--json", "--duration", "17",
          "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{procs.mocap_port}",
          "--set", f"log.dir='{tmp_path}'"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
