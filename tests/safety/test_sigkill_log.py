@@ -40,8 +40,10 @@ def test_sigkill_in_flight_leaves_a_readable_log_up_to_the_last_second(procs):
             stamps.setdefault(msg.get_srcSystem(), []).append(msg._timestamp)
     tlog.close()
     assert bad == 0
-    for sysid in (1, 255):  # the vehicle's frames and ours
+    # the vehicle's frames (~40/s: its attitude/position streams at [link] telemetry_hz = 10, status,
+    # heartbeat) and ours (~200/s: setpoints and ODOMETRY at the mocap rate)
+    for sysid, per_second in ((1, 30), (255, 150)):
         last = stamps[sysid][-1]
         assert t_kill_unix - 1.25 <= last <= t_kill_unix + 0.05, (sysid, t_kill_unix - last)
         recent = [s for s in stamps[sysid] if s > last - 1.0]
-        assert len(recent) > 50  # a dense stream right up to the end, not a stale tail
+        assert len(recent) > per_second  # a dense stream right up to the end, not a stale tail
