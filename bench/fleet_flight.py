@@ -72,7 +72,8 @@ def _readline(proc: subprocess.Popen, timeout_s: float) -> str:
 def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
     """Fly n vehicles at the mocap rate; the window's figures (see the module docstring)."""
     out = Path(tempfile.mkdtemp(prefix=f"bench-{n}v-{int(mocap_rate_hz)}hz-"))
-    mav_port, mocap_port = free_udp_ports(n), free_udp_ports(1)
+    mav_port = free_udp_ports(n + 1)  # one block, so the mocap port cannot fall among the vehicles'
+    mocap_port = mav_port + n
     sims, daemon = [], None
     try:
         sims = _start_sims(n, mav_port, mocap_port, mocap_rate_hz, out)

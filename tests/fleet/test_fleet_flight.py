@@ -24,7 +24,8 @@ def procs(tmp_path):
 
 
 def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp_path):
-    base = free_udp_ports(N)
+    base = free_udp_ports(N + 1)  # the vehicles' ports and, after them, the mocap port
+    procs.mocap_port = base + N
     scenario = procs.scenario((8.0, 2.0, (1.0, 0.0, 0.0)))
     sim = subprocess.Popen(
         [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{base}",
