@@ -61,7 +61,8 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
     takeoff_rows = np.flatnonzero(mode == "takeoff")
     t0 = float(t[takeoff_rows[0]]) if takeoff_rows.size else float(t[0])
 
-    pushes = intervals(tt, np.linalg.norm(f_true, axis=1) > PUSH_EPS_N)
+    f_norm = np.linalg.norm(f_true, axis=1)
+    pushes = intervals(tt, f_norm > PUSH_EPS_N)
     inter = intervals(t, mode == "interaction")
     in_inter_truth = np.zeros(tt.shape, bool)
     for a, b in inter:
@@ -71,14 +72,17 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         return any(a <= pe + cfg.switching.dwell_s + SETTLE_AFTER_PUSH_S and b >= ps for ps, pe in pushes)
 
     false_switches = sum(1 for a, b in inter if not near_push(a, b))
+    # detection delay: from the moment the push could be detected (the true |f| first above the
+    # threshold) to the switch, so a push's ramp does not count as the ground station's delay
     delays = []
     for ps, pe in pushes:
+        above = np.flatnonzero((tt >= ps) & (tt <= pe) & (f_norm > cfg.switching.threshold_n))
+        detectable = float(tt[above[0]]) if above.size else ps
         starts = [a for a, _ in inter if ps <= a <= pe + cfg.switching.dwell_s + 1.0]
-        delays.append(round(float(starts[0] - ps), 3) if starts else None)
+        delays.append(round(float(starts[0] - detectable), 3) if starts else None)
 
     f_hat = np.column_stack([np.interp(tt, t, log[c]) for c in ("fx_n", "fy_n", "fz_n")])
     plateau = np.zeros(tt.shape, bool)
-    f_norm = np.linalg.norm(f_true, axis=1)
     for ps, pe in pushes:
         during = (tt >= ps) & (tt <= pe)
         # the plateau: 0.5 s after onset, and not on the ramp down at the end
@@ -160,7 +164,7 @@ def table(r: dict) -> str:
         ("interaction intervals (s)", ", ".join(f"{a:.1f}–{b:.1f}" for a, b in r["interaction_intervals"]), ""),
         ("mode switches", str(r["switches"]), "2 per push"),
         ("false switches", str(r["false_switches"]), "0"),
-        ("detection delay per push (s)", ", ".join(f(d, "{:.2f}") for d in r["detect_delay_s"]), "≤ dwell + 0.2 for a brisk 1 N push"),
+        ("detection delay per push (s), from the true force above the threshold", ", ".join(f(d, "{:.2f}") for d in r["detect_delay_s"]), "≤ dwell + 0.2"),
         ("f̂ RMS error on the plateaus (N)", f(r["force_rms_error_n"]), "< 0.1"),
         ("felt mass (kg)", f(r["apparent_mass_kg"]), f"{r['configured_mass_kg']:g}"),
         ("felt damping (N·s/m)", f(r["apparent_damping_ns_per_m"]), f"{r['configured_damping_ns_per_m']:g}"),
@@ -182,7 +186,7 @@ def summary(r: dict) -> str:
         f"landing {'ok' if r['landed_ok'] else 'FAILED'}",
         f"pushes (s after take-off): {r['pushes_s']}",
         f"interaction intervals:     {r['interaction_intervals']}  false switches: {r['false_switches']}",
-        f"detection delay per push:  {r['detect_delay_s']} s",
+        f"detection delay per push:  {r['detect_delay_s']} s (from the true force above the threshold)",
         f"force estimate RMS error on the plateaus: {f(r['force_rms_error_n'], ' N')}",
         f"felt mass {f(r['apparent_mass_kg'], ' kg')} (configured {r['configured_mass_kg']}, "
         f"{f(r['mass_error_percent'], ' %')}), felt damping {f(r['apparent_damping_ns_per_m'], ' N·s/m')} "
