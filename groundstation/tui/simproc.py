@@ -8,6 +8,7 @@ hand port + k − 1 (runs of N free ports), and every body goes to the one mocap
 
 from __future__ import annotations
 
+import random
 import select
 import signal
 import socket
@@ -29,12 +30,22 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def _ephemeral_low() -> int:
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_udp_ports(count: int, attempts: int = 50) -> int:
-    """The first of `count` consecutive free UDP ports of 127.0.0.1."""
+    """The first of `count` consecutive free UDP ports of 127.0.0.1, below the kernel's ephemeral
+    range: the simulators started next bind ephemeral ports of their own, which could otherwise
+    land inside the block before the ground station binds it."""
     if count == 1:
         return free_udp_port()
+    low = _ephemeral_low()
     for _ in range(attempts):
-        first = free_udp_port()
+        first = random.randrange(10000, low - count) if low - count > 10000 else free_udp_port()
         if first + count - 1 > 65535:
             continue
         socks = []
