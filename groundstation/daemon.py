@@ -10,7 +10,6 @@ With `json_status` it prints one status object per line, once a second. Neither 
 from __future__ import annotations
 
 import asyncio
-import gc
 import json
 import signal
 import sys
@@ -74,7 +73,6 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
     code = 0
     try:
         await fleet.start()
-        gc.freeze()  # what exists now lives for the whole flight: keep full collections off the tick
         if opts.takeoff and not stop.is_set():
             await fleet.takeoff()
         deadline = None if opts.duration_s is None else time.monotonic() + opts.duration_s
