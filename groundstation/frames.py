@@ -26,10 +26,7 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.ndim == 1 and b.ndim == 1:
-        aw, ax, ay, az = a.tolist()
-        bw, bx, by, bz = b.tolist()
-        return np.array((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                         aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw))
+        return np.array(quat_mul_f(a.tolist(), b.tolist()))
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
@@ -52,10 +49,7 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternion with w >= 0 (the hemisphere is fixed so differences never wrap by 2π)."""
     q = np.asarray(q, float)
     if q.ndim == 1:
-        w, x, y, z = q.tolist()
-        n = math.sqrt(w * w + x * x + y * y + z * z)
-        n = -n if w / n < 0.0 else n
-        return np.array((w / n, x / n, y / n, z / n))
+        return np.array(quat_normalize_f(q.tolist()))
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0.0, -q, q)
 
@@ -64,10 +58,7 @@ def quat_exp(rotvec: np.ndarray) -> np.ndarray:
     """Unit quaternion of a rotation vector (rad), exact for any angle."""
     v = np.asarray(rotvec, float)
     if v.ndim == 1:
-        x, y, z = v.tolist()
-        angle = math.sqrt(x * x + y * y + z * z)
-        scale = 0.5 - angle**2 / 48.0 if angle < 1e-8 else math.sin(0.5 * angle) / angle
-        return np.array((math.cos(0.5 * angle), x * scale, y * scale, z * scale))
+        return np.array(quat_exp_f(*v.tolist()))
     angle = np.linalg.norm(v, axis=-1, keepdims=True)
     half = 0.5 * angle
     # sin(x/2)/x with its series near 0, so tiny angles keep full precision
@@ -78,13 +69,10 @@ def quat_exp(rotvec: np.ndarray) -> np.ndarray:
 
 def quat_log(q: np.ndarray) -> np.ndarray:
     """Rotation vector (rad) of a unit quaternion, angle in [0, π] (q and −q give the same)."""
-    q = quat_normalize(q)
+    q = np.asarray(q, float)
     if q.ndim == 1:
-        w, x, y, z = q.tolist()
-        w = min(max(w, -1.0), 1.0)
-        s = math.sqrt(x * x + y * y + z * z)
-        scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
-        return np.array((x * scale, y * scale, z * scale))
+        return np.array(quat_log_f(q.tolist()))
+    q = quat_normalize(q)
     w = np.clip(q[..., :1], -1.0, 1.0)
     vec = q[..., 1:]
     s = np.linalg.norm(vec, axis=-1, keepdims=True)
@@ -201,6 +189,13 @@ def quat_mul_f(a: tuple, b: tuple) -> tuple[float, float, float, float]:
     bw, bx, by, bz = b
     return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def quat_exp_f(x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """quat_exp for a rotation vector given as three floats."""
+    angle = math.sqrt(x * x + y * y + z * z)
+    scale = 0.5 - angle * angle / 48.0 if angle < 1e-8 else math.sin(0.5 * angle) / angle
+    return (math.cos(0.5 * angle), x * scale, y * scale, z * scale)
 
 
 def quat_normalize_f(q: tuple) -> tuple[float, float, float, float]:

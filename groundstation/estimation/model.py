@@ -118,39 +118,9 @@ def process_noise_terms(cfg: EstimatorConfig) -> np.ndarray:
 # all 2n+1 sigma points (as few numpy calls as possible). StockUKF runs the generic versions above,
 # so the equivalence tests check these against them.
 
-def _qmul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-def _qexp(vx, vy, vz):
-    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
-    half = 0.5 * angle
-    scale = 0.5 - angle * angle / 48.0 if angle < 1e-8 else math.sin(half) / angle
-    return (math.cos(half), vx * scale, vy * scale, vz * scale)
-
-
-def _qnormalize(q):
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if w < 0.0:
-        n = -n  # the w ≥ 0 hemisphere, as frames.quat_normalize
-    return (w / n, x / n, y / n, z / n)
-
-
-def _qlog(q):
-    w, x, y, z = _qnormalize(q)
-    w = min(w, 1.0)
-    s = math.sqrt(x * x + y * y + z * z)
-    scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
-    return (x * scale, y * scale, z * scale)
-
-
 def fold_attitude(q_ref, dtheta) -> np.ndarray:
-    """frames.quat_normalize(q_ref ⊗ exp(δθ)) for one attitude, in floats (_qexp, _qmul and
-    _qnormalize written out: this runs on every update)."""
+    """frames.quat_normalize(q_ref ⊗ exp(δθ)) for one attitude, in floats (frames.quat_exp_f,
+    quat_mul_f and quat_normalize_f written out: this runs on every update)."""
     w, x, y, z = q_ref.tolist()
     vx, vy, vz = dtheta.tolist()
     angle = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -211,11 +181,11 @@ class MeanModel:
         xs = x.tolist()
         rates_next, (wx, wy, wz) = self._rates(xs, rates_cmd.tolist(), dt_s)
         qr = q_ref.tolist()
-        q_ref_next = _qnormalize(_qmul(qr, _qexp(wx * dt_s, wy * dt_s, wz * dt_s)))
+        q_ref_next = frames.quat_normalize_f(frames.quat_mul_f(qr, frames.quat_exp_f(wx * dt_s, wy * dt_s, wz * dt_s)))
         h = 0.5 * dt_s
-        half_turn = _qexp(wx * h, wy * h, wz * h)
-        q_mid = _qmul(_qmul(qr, _qexp(*xs[9:12])), half_turn)
-        q_next = _qmul(q_mid, half_turn)
+        half_turn = frames.quat_exp_f(wx * h, wy * h, wz * h)
+        q_mid = frames.quat_mul_f(frames.quat_mul_f(qr, frames.quat_exp_f(*xs[9:12])), half_turn)
+        q_next = frames.quat_mul_f(q_mid, half_turn)
         w, qx, qy, qz = q_mid
         body_z = (2 * (qx * qz + w * qy), 2 * (qy * qz - w * qx), 1 - 2 * (qx * qx + qy * qy))
         pos, vel = [], []
@@ -224,8 +194,8 @@ class MeanModel:
             pos.append(xs[axis] + xs[3 + axis] * dt_s + 0.5 * dt_s**2 * accel)
             vel.append(xs[3 + axis] + accel * dt_s)
         rw, rx, ry, rz = q_ref_next
-        att = _qlog(_qmul((rw, -rx, -ry, -rz), q_next))
-        q = _qnormalize(_qmul(q_ref_next, _qexp(*att))) if any(att) else q_ref_next
+        att = frames.quat_log_f(frames.quat_mul_f((rw, -rx, -ry, -rz), q_next))
+        q = frames.quat_normalize_f(frames.quat_mul_f(q_ref_next, frames.quat_exp_f(*att))) if any(att) else q_ref_next
         return np.array(pos + vel + rates_next + list(att) + xs[12:18]), np.array(q)
 
 
@@ -368,9 +338,9 @@ class SigmaPropagator:
         np.multiply(halves[:3], scale, out=quats[1:])
         # the attitude chain, one matmul of the outer products e_l H_s,j (see _chain_tensor)
         qr = q_ref.tolist()
-        q_ref_next = _qnormalize(_qmul(qr, quats[:, 2, 0].tolist()))
+        q_ref_next = frames.quat_normalize_f(frames.quat_mul_f(qr, quats[:, 2, 0].tolist()))
         rw, rx, ry, rz = q_ref_next
-        a = _qmul((rw, -rx, -ry, -rz), qr)
+        a = frames.quat_mul_f((rw, -rx, -ry, -rz), qr)
         t = -thrust_mean_m_s2
         left = np.array((t * qr[0], t * qr[1], t * qr[2], t * qr[3], *qr,
                          0.5 * a[0], 0.5 * a[1], 0.5 * a[2], 0.5 * a[3], *a)) @ _CHAIN
