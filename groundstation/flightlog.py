@@ -39,7 +39,6 @@ import struct
 import time
 from pathlib import Path
 
-from groundstation.loop import LoopStatus
 from groundstation.types import VehicleStatus
 
 COLUMNS = ("t_s,mode,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,xr_m,yr_m,zr_m,vxr_m_s,vyr_m_s,vzr_m_s,"
@@ -73,12 +72,6 @@ class FlightLog:
     @staticmethod
     def default_stem() -> str:
         return time.strftime("flight-%Y%m%d-%H%M%S")
-
-    def record(self, s: LoopStatus, vehicle: VehicleStatus, tick_latency_s: float = math.nan) -> None:
-        self.record_values((s.t_s, s.mode.value, *s.position_ned_m, *s.velocity_ned_m_s,
-                            *s.reference_ned_m, *s.reference_velocity_ned_m_s, *s.force_ned_n,
-                            s.force_norm_n, s.thrust_norm, *s.rates_frd_rad_s, s.hover_thrust, s.nis,
-                            s.pose_age_s), vehicle, tick_latency_s)
 
     def record_values(self, values: tuple, vehicle: VehicleStatus, tick_latency_s: float = math.nan) -> None:
         """One row from the loop's numbers in column order up to pose_age_s (ControlLoop.log_values):

@@ -1,5 +1,5 @@
 """ControlLoop.log_values (what the runtime records every tick) is the flight-log row that
-FlightLog.record(loop.status(now)) would make, number for number, through take-off, calibration,
+loop.status(now) gives (the columns of groundstation/flightlog.py), number for number, through take-off, calibration,
 hold and pushes (the lockstep flight of bench.ukf.loop_step_cost)."""
 
 from __future__ import annotations
