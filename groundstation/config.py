@@ -106,8 +106,12 @@ class SafetyConfig:
     max_ref_accel_m_s2: float = _range(0.1, 50.0)
     max_force_n: float = _range(0.1, 100.0)
     max_nis: float = _range(1.0, 1e6)
-    outlier_time_s: float = _range(0.0, 10.0)
+    outlier_window_s: float = _range(0.05, 10.0)
+    outlier_fraction: float = _range(0.0, 1.0, open_lo=True)
     estimator_hold_s: float = _range(0.0, 10.0)
+    runaway_wall_s: float = _range(0.0, 60.0)
+    runaway_outlier_fraction: float = _range(0.0, 1.0, open_lo=True)
+    max_interaction_s: float = _range(1.0, 3600.0)
 
 
 MOCAP_LOSS_ACTIONS = ("px4_land", "offboard_land")

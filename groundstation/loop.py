@@ -16,12 +16,13 @@ import numpy as np
 
 from groundstation import frames
 from groundstation.config import AdmittanceConfig, Config, SwitchingConfig
+from groundstation.control import noise_floor
 from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
 from groundstation.estimation import ForceEstimator
-from groundstation.mission import Descent, Ramp, TouchdownDetector
-from groundstation.safety import Envelope, EstimatorWatch, PoseGate
+from groundstation.mission import Descent, MinJerkMove, Ramp, TouchdownDetector
+from groundstation.safety import Envelope, EstimatorWatch, PoseGate, RunawayGuard
 from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
 
 GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
@@ -59,6 +60,9 @@ class LoopStatus:
     poses_rejected: int
     tilt_deg: float  # of the commanded thrust axis
     failsafe_reason: str
+    noise_floor_n: float | None  # |f̂| the untouched vehicle held over a dwell (measured after calibration)
+    safe_threshold_n: float | None  # the smallest switching threshold that noise allows
+    admittance_note: str  # why the admittance is off, when the operator did not turn it off
 
 
 class CommandHistory:
@@ -117,11 +121,15 @@ class ControlLoop:
         self._yaw = 0.0
         self._hold = np.zeros(3)
         self._braking = False
+        self._speculating = False  # the reference yields to a crossing the switching rule is still timing
+        self._return: MinJerkMove | None = None  # a crossing that was not a push: back to the hold point
         self._phase_t0 = 0.0
         self._ramp: Ramp | None = None
         self._descent: Descent | None = None
         self._touchdown: TouchdownDetector | None = None
-        self._calib: list[tuple[np.ndarray, float]] = []
+        self._calib: list[tuple[float, np.ndarray, float]] = []  # (t_s, f̂ NED N, thrust_norm)
+        self.noise_floor: noise_floor.NoiseFloor | None = None  # measured at the end of calibration
+        self.admittance_note = ""  # why the admittance is off, when something other than the operator turned it off
         self._calibrated_at: float | None = None
         self._last_cmd = Command.idle(0.0)
         self._tilt = 0.0
@@ -132,9 +140,9 @@ class ControlLoop:
         self.gate = PoseGate(cfg.safety)
         self.envelope = Envelope(cfg.safety)
         self._watch = EstimatorWatch(cfg.safety)
+        self._guard = RunawayGuard(cfg.safety)
         self._estimator_bad_since: float | None = None
-        self._force_fault = False
-        self._at_wall = False
+        self._paused = ""  # why the switching rule is not listening until |f̂| falls below the threshold
         self._gap_ticks = 0
         self.failsafe_reason = ""
         self.failsafe_action = ""
@@ -165,17 +173,31 @@ class ControlLoop:
         return True
 
     def hold(self, now_s: float) -> None:
-        """Leave interaction and freeze the reference where it is (it brakes to a stop first)."""
-        if self.mode == Mode.INTERACTION:
+        """Leave interaction and freeze the reference where it is (it brakes to a stop first); a
+        crossing still being timed is dropped, and its reference returns to the hold point."""
+        if self._speculating:  # never committed: back to the hold point
+            self.switching.reset()
+            self._speculating = False
+            self._return_to_hold(now_s)
+        elif self.mode == Mode.INTERACTION:
             self.switching.reset()
             self._braking = True
             self._set_mode(now_s, Mode.POSITION, "hold (operator)")
 
-    def set_admittance_enabled(self, now_s: float, enabled: bool) -> None:
+    def set_admittance_enabled(self, now_s: float, enabled: bool) -> bool:
+        """Arm or disarm the admittance; arming is refused (False, and a line why) while the
+        measured force noise floor makes the switching threshold unsafe."""
+        if enabled:
+            verdict = self.noise_floor.verdict(self.switching.cfg.threshold_n) if self.noise_floor else None
+            if verdict is not None:
+                self.events.append((now_s, "admittance NOT enabled: " + verdict))
+                return False
+            self.admittance_note = ""
         self.admittance_enabled = enabled
         if not enabled:
             self.hold(now_s)
         self.events.append((now_s, f"admittance {'enabled' if enabled else 'disabled'}"))
+        return True
 
     def set_admittance_params(self, now_s: float, cfg: AdmittanceConfig) -> None:
         self.admittance.set_params(cfg)
@@ -309,36 +331,45 @@ class ControlLoop:
         elif self.mode == Mode.CALIBRATING:
             self.admittance.track(Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw))
             if self._calibrated_at is None:
-                self._calib.append((self._est.force_ned_n, self._last_cmd.thrust_norm))
+                self._calib.append((now_s, self._est.force_ned_n, self._last_cmd.thrust_norm))
                 if now_s - self._phase_t0 >= m.calibration_s:
                     self._finish_calibration(now_s)
             elif now_s - self._calibrated_at >= SETTLE_S:
                 self.switching.reset()
                 self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
-                               if self.admittance_enabled else "position hold")
+                               if self.admittance_enabled else "position hold, admittance off")
         elif self.mode in (Mode.POSITION, Mode.INTERACTION):
             fx, fy, fz = force.tolist()
             norm = math.sqrt(fx * fx + fy * fy + fz * fz)
             self._check_force(now_s, norm)
-            listening = self.admittance_enabled and not self._force_fault and self._estimator_bad_since is None
+            listening = self.admittance_enabled and not self._paused and self._estimator_bad_since is None
             interacting = self.switching.update(now_s, norm) if listening else False
             if interacting and self.mode == Mode.POSITION:
-                self._braking = False
                 self._set_mode(now_s, Mode.INTERACTION, f"interaction: |f| = {norm:.2f} N")
             elif not interacting and self.mode == Mode.INTERACTION:
                 self._braking = True
                 self._set_mode(now_s, Mode.POSITION, f"position: |f| = {norm:.2f} N")
+            self._speculate(now_s, listening and self.switching.counting_entry)
             hold = Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw)
-            if self.mode == Mode.INTERACTION:
+            if self.mode == Mode.INTERACTION or self._speculating:
                 self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), hold)
             elif self._braking:
                 if self.admittance.brake(dt):
                     self._braking = False
                     self._hold = self.admittance.position_ned_m.copy()
                     self.events.append((now_s, "holding at " + _fmt(self._hold)))
+            elif self._return is not None:
+                self.admittance.track(self._return.at(now_s))
+                if self._return.done(now_s):
+                    self._return = None
             else:
                 self.admittance.track(hold)
             self._keep_in_envelope(now_s, dt)
+            vx, vy, vz = self.admittance.velocity_ned_m_s.tolist()
+            runaway = self._guard.check(now_s, self.mode == Mode.INTERACTION, math.sqrt(vx * vx + vy * vy + vz * vz),
+                                        self._watch.outlier_fraction)
+            if runaway is not None:
+                self._pause(now_s, f"runaway guard: {runaway}")
         elif self.mode == Mode.LANDING:
             self.admittance.track(self._descent.at(now_s))
             fraction = self._last_cmd.thrust_norm / self.hover_thrust
@@ -346,6 +377,27 @@ class ControlLoop:
             if self._touchdown.update(now_s, float(st.position_ned_m[2]), float(st.velocity_ned_m_s[2]),
                                       fraction) or (landed_flag and now_s - self._phase_t0 > 1.0):
                 self._set_mode(now_s, Mode.LANDED, "touchdown")
+
+    def _speculate(self, now_s: float, counting: bool) -> None:
+        """While the switching rule times a crossing, the reference already yields as eq. (3) says,
+        so the vehicle gives way from the moment the push is seen and the switch itself changes
+        nothing (the acceleration, and so the tilt, stay continuous). A crossing that ends before
+        the dwell was noise, not a push: the reference returns to the hold point, so noise never
+        makes it drift (the paper's reason for the rule)."""
+        if counting and not self._speculating and self.mode == Mode.POSITION:
+            self._speculating = True
+            self._braking = False
+            self._return = None
+            self.admittance.begin_interaction()
+        elif self._speculating and (self.mode == Mode.INTERACTION or not counting):
+            self._speculating = False
+            if self.mode == Mode.POSITION:  # timed out below the threshold, or the rule was reset
+                self._return_to_hold(now_s)
+
+    def _return_to_hold(self, now_s: float) -> None:
+        a = self.admittance
+        self._braking = False
+        self._return = MinJerkMove(now_s, a.position_ned_m, self._hold, self._yaw, a.velocity_ned_m_s, a.accel_ned_m_s2)
 
     def _check_mocap(self, now_s: float) -> None:
         """Coast on the prediction through a short gap; beyond it, land. The gap must be seen on two
@@ -372,28 +424,38 @@ class ControlLoop:
             self.events.append((now_s, "estimator healthy again"))
 
     def _check_force(self, now_s: float, norm_n: float) -> None:
-        """An estimate beyond what a hand would apply is a collision or a fault, not a push."""
-        if norm_n > self.cfg.safety.max_force_n and not self._force_fault:
-            self._force_fault = True
-            self.events.append((now_s, f"|f| = {norm_n:.1f} N > {self.cfg.safety.max_force_n:g} N: "
-                                       "treated as a collision, holding"))
-            self.hold(now_s)
-        elif self._force_fault and norm_n < self.switching.cfg.threshold_n:
-            self._force_fault = False
+        """An estimate beyond what a hand would apply is a collision or a fault, not a push; after
+        any pause the rule listens again once |f̂| is back below the threshold."""
+        if norm_n > self.cfg.safety.max_force_n and not self._paused:
+            self._pause(now_s, f"|f| = {norm_n:.1f} N > {self.cfg.safety.max_force_n:g} N: treated as a collision")
+        elif self._paused and norm_n < self.switching.cfg.threshold_n:
+            self._paused = ""
             self.switching.reset()
             self.events.append((now_s, "force back below the threshold: admittance armed again"))
+
+    def _pause(self, now_s: float, reason: str) -> None:
+        """Leave interaction and hold; the switching rule stays deaf until |f̂| is below the threshold.
+        A crossing still being timed was no push at all: its reference is put back on the hold point
+        at once, as if it had never moved (it moved for a tenth of a second, a centimetre or two)."""
+        self._paused = reason
+        self.events.append((now_s, reason + ", holding"))
+        if self._speculating:
+            self.switching.reset()
+            self._speculating = False
+            self.admittance.reset(self._hold)
+        self.hold(now_s)
 
     def _keep_in_envelope(self, now_s: float, dt_s: float) -> None:
         a = self.admittance
         a.position_ned_m, a.velocity_ned_m_s, a.accel_ned_m_s2, touched = self.envelope.limit(
             a.position_ned_m, a.velocity_ned_m_s, a.accel_ned_m_s2, self.mode == Mode.INTERACTION, dt_s)
-        if touched and not self._at_wall:
+        if self._guard.touched_wall(now_s, touched):
             self.events.append((now_s, "reference at the geofence: " + _fmt(a.position_ned_m)))
-        self._at_wall = touched
 
     def _finish_calibration(self, now_s: float) -> None:
-        forces = np.array([f for f, _ in self._calib])
-        thrusts = np.array([u for _, u in self._calib])
+        times = np.array([t for t, _, _ in self._calib])
+        forces = np.array([f for _, f, _ in self._calib])
+        thrusts = np.array([u for _, _, u in self._calib])
         f_mean, u_mean = forces.mean(axis=0), float(thrusts.mean())
         # v̇z = g − k u + fz/m with k = g/hover: a mean fz the vehicle does not feel is a wrong k
         k = frames.GRAVITY_M_S2 / self.hover_thrust
@@ -405,6 +467,13 @@ class ControlLoop:
         self._calibrated_at = now_s
         self.events.append((now_s, f"calibrated: hover thrust {old:.3f} -> {self.hover_thrust:.3f}, "
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))
+        self.noise_floor = noise_floor.measure(times, forces - f_mean, self.switching.cfg.dwell_s)
+        self.events.append((now_s, self.noise_floor.summary()))
+        verdict = self.noise_floor.verdict(self.switching.cfg.threshold_n)
+        if verdict is not None and self.admittance_enabled:
+            self.admittance_enabled = False
+            self.admittance_note = verdict
+            self.events.append((now_s, verdict))
 
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),
@@ -464,6 +533,9 @@ class ControlLoop:
             nis=float(self._nis), pose_age_s=now_s - self._last_pose_t_s,
             poses_fused=self.poses_fused, poses_rejected=sum(self.gate.rejected.values()),
             tilt_deg=math.degrees(self._tilt), failsafe_reason=self.failsafe_reason,
+            noise_floor_n=self.noise_floor.dwell_floor_n if self.noise_floor else None,
+            safe_threshold_n=self.noise_floor.safe_threshold_n if self.noise_floor else None,
+            admittance_note=self.admittance_note,
         )
 
     def log_values(self, now_s: float) -> tuple:

@@ -48,6 +48,56 @@ class Ramp:
                          acc * self.direction, self.yaw_rad)
 
 
+class MinJerkMove:
+    """The minimum-jerk move (world NED, m) from a state (position, velocity, acceleration) to rest
+    at `goal`: per axis the quintic that matches all six boundary values, so nothing the reference
+    gives the controller jumps when it starts or ends. Its duration is the shortest (at least
+    MIN_DURATION_S) that keeps the jerk below JERK_LIMIT_M_S3, so the tilt it asks for turns slowly;
+    from a hard acceleration (a collision caught while it was being timed as a push) the jerk may be
+    larger, in proportion, since a gentle one would first carry the reference far away."""
+
+    JERK_LIMIT_M_S3 = 2.0
+    MIN_DURATION_S = 1.0
+
+    def __init__(self, t0_s: float, start_ned_m: np.ndarray, goal_ned_m: np.ndarray, yaw_rad: float,
+                 velocity_ned_m_s: np.ndarray | None = None, accel_ned_m_s2: np.ndarray | None = None):
+        self.t0_s = t0_s
+        self.yaw_rad = yaw_rad
+        x0 = np.array(start_ned_m, float)
+        v0 = np.zeros(3) if velocity_ned_m_s is None else np.array(velocity_ned_m_s, float)
+        a0 = np.zeros(3) if accel_ned_m_s2 is None else np.array(accel_ned_m_s2, float)
+        delta = np.asarray(goal_ned_m, float) - x0
+        jerk_limit = max(self.JERK_LIMIT_M_S3, 6.0 * float(np.abs(a0).max()))
+        T = self.MIN_DURATION_S
+        while True:
+            c3 = (20 * delta - 12 * v0 * T - 3 * a0 * T * T) / (2 * T**3)
+            c4 = (-30 * delta + 16 * v0 * T + 3 * a0 * T * T) / (2 * T**4)
+            c5 = (12 * delta - 6 * v0 * T - a0 * T * T) / (2 * T**5)
+            # jerk 6c3 + 24c4 t + 60c5 t² is a parabola: its largest |value| is at an end or the vertex
+            ends = [np.abs(6 * c3), np.abs(6 * c3 + 24 * c4 * T + 60 * c5 * T * T)]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tv = np.where(c5 != 0, -24 * c4 / (120 * c5), 0.0)
+            inside = (tv > 0) & (tv < T)
+            ends.append(np.where(inside, np.abs(6 * c3 + 24 * c4 * tv + 60 * c5 * tv * tv), 0.0))
+            if max(float(e.max()) for e in ends) <= jerk_limit or T > 30.0:
+                break
+            T *= 1.1
+        self.duration_s = T
+        self._c = (x0, v0, a0 / 2, c3, c4, c5)
+
+    def done(self, t_s: float) -> bool:
+        return t_s - self.t0_s >= self.duration_s
+
+    def at(self, t_s: float) -> Reference:
+        t = min(max(t_s - self.t0_s, 0.0), self.duration_s)
+        c0, c1, c2, c3, c4, c5 = self._c
+        p = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        v = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
+        a = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
+        j = 6 * c3 + t * (24 * c4 + t * 60 * c5) if t < self.duration_s else np.zeros(3)
+        return Reference(p, v, a, self.yaw_rad, j)
+
+
 class Descent:
     """Descend at constant speed until touchdown: the reference keeps going below the floor, so the
     position loop reduces thrust and the vehicle settles on whatever the floor really is."""

@@ -20,6 +20,7 @@ PUSH_EPS_N = 1e-6
 SETTLE_AFTER_PUSH_S = 3.0
 HOLD_WINDOW_S = 10.0
 PLATEAU_FRACTION = 0.98
+SWITCH_WINDOW_S = 0.2  # the body-rate command around a switch is judged within this of it
 
 
 def read_truth(path: str | Path) -> dict[str, np.ndarray]:
@@ -122,6 +123,8 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
             drifts.append({"start_s": round(float(tt[s] - t0), 2), "window_s": round(float(tt[window][-1] - tt[s]), 2),
                            "drift_m": round(float(np.max(np.linalg.norm(p_true[window] - p_true[s], axis=1))), 4)})
 
+    switch_rates = switch_body_rates(t, mode, log)
+
     target = cfg.mission.takeoff_height_m
     ground = p_true[0, 2]
     height = ground - p_true[:, 2]
@@ -148,10 +151,22 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         "hover_rms_m": None if hover_rms is None else round(hover_rms, 4),
         "hold_drift": drifts,
         "hover_thrust_identified": round(float(hover_thrust[-1]), 4),
+        "switch_max_body_rate_rad_s": switch_rates,
         "feedforward": cfg.controller.feedforward,
         "force_compensation": cfg.controller.force_compensation,
         "flight_duration_s": round(float(t[-1] - t0), 2),
     }
+
+
+def switch_body_rates(t: np.ndarray, mode: np.ndarray, log: dict) -> list[float]:
+    """The largest commanded body rate |(p, q, r)| (FRD, rad/s) within SWITCH_WINDOW_S of each switch
+    into or out of interaction, in order: what a jolt at a switch would show."""
+    if "p_rad_s" not in log:
+        return []
+    rates = np.linalg.norm(np.column_stack([log[c] for c in ("p_rad_s", "q_rad_s", "r_rad_s")]), axis=1)
+    inter = mode == "interaction"
+    at = t[1:][inter[1:] != inter[:-1]]
+    return [round(float(rates[np.abs(t - s) <= SWITCH_WINDOW_S].max()), 3) for s in at]
 
 
 def table(r: dict) -> str:
@@ -171,6 +186,8 @@ def table(r: dict) -> str:
         ("hover RMS (m)", f(r["hover_rms_m"], "{:.4f}"), "< 0.02"),
         ("hold drift after release (m)", ", ".join(f(d["drift_m"], "{:.4f}") for d in r["hold_drift"]) or "n/a", "< 0.05 over 10 s"),
         ("hover thrust identified", f(r["hover_thrust_identified"], "{:.4f}"), ""),
+        ("largest body-rate command within 0.2 s of each switch (rad/s)",
+         ", ".join(f(v, "{:.2f}") for v in r.get("switch_max_body_rate_rad_s", [])) or "n/a", "≤ 0.5"),
     ]
     lines = ["| quantity | this flight | configured / target |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
@@ -194,6 +211,7 @@ def summary(r: dict) -> str:
         f"hover RMS {f(r['hover_rms_m'], ' m')}, hold drift after release: "
         + (", ".join(f"{d['drift_m']} m over {d['window_s']} s" for d in r["hold_drift"]) or "n/a"),
         f"hover thrust identified in flight: {r['hover_thrust_identified']}",
+        f"largest body-rate command within {SWITCH_WINDOW_S} s of each switch: {r.get('switch_max_body_rate_rad_s')} rad/s",
     ]
     return "\n".join(lines)
 

@@ -318,5 +318,8 @@ class Runtime:
             "heartbeat_age_s": round(now - v.heartbeat_t_s, 3) if v.connected else None,
             "estimator_healthy": s.estimator_healthy, "nis": round(s.nis, 3),
             "failsafe_reason": s.failsafe_reason, "poses_rejected": dict(self.loop.gate.rejected),
+            "admittance_enabled": s.admittance_enabled, "admittance_note": s.admittance_note,
+            "noise_floor_n": None if s.noise_floor_n is None else round(s.noise_floor_n, 4),
+            "safe_threshold_n": None if s.safe_threshold_n is None else round(s.safe_threshold_n, 4),
             "link": dict(v.counters), "mocap": self.mocap.stats.as_dict(), "ticks": self.ticks,
         }

@@ -5,13 +5,15 @@
 - `Envelope`: the geofence box and the interaction-mode limits the admittance reference obeys; near
   a wall the reference decelerates so it stops *at* the wall (a soft stop, never a jump).
 - `EstimatorWatch`: an unhealthy estimator (non-finite, covariance blown up) or innovation
-  outliers lasting too long.
+  outliers over too large a part of the last window (bursts count).
+- `RunawayGuard`: an interaction stopped by what does not depend on the force estimate (the fence,
+  the innovations, its length).
 """
 
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 
@@ -21,6 +23,8 @@ from groundstation.types import Pose
 JUMP_TOLERANCE_M = 0.05  # mocap noise and marker swaps below this are not "impossible"
 TRACKING_LAG_S = 0.15  # the vehicle follows a change of deceleration this late: start braking earlier
 WALL_ZONE_M = 0.5  # within this of a wall a push towards it fades out, so the wall absorbs it
+WALL_EPISODE_GAP_S = 1.0  # off the fence this long ends a geofence episode (the next touch is news)
+MOVING_M_S = 0.05  # a reference slower than this is holding, not running away
 
 
 class PoseGate:
@@ -130,17 +134,85 @@ class Envelope:
 
 
 class EstimatorWatch:
+    """Judges the last `outlier_window_s` of innovations, not the latest one: the estimator is
+    distrusted when the time fraction of that window with NIS above `max_nis` reaches
+    `outlier_fraction`. Outliers that come in short bursts (a model mismatch, motors near
+    saturation) count as much as one long run; a single good sample does not clear them."""
+
     def __init__(self, cfg: SafetyConfig):
         self.cfg = cfg
-        self._bad_since: float | None = None
+        self._samples: deque[tuple[float, float]] = deque()  # (t_s, seconds of outlier it closes)
+        self._bad_s = 0.0
+        self._last: tuple[float, bool] | None = None  # (t_s, outlier) of the previous sample
+
+    @property
+    def outlier_fraction(self) -> float:
+        """Fraction of the last window with NIS above the limit (0..1)."""
+        return min(max(self._bad_s / self.cfg.outlier_window_s, 0.0), 1.0)  # running sums round off
 
     def update(self, t_s: float, healthy: bool, nis: float) -> bool:
-        """True while the estimator is to be distrusted: unhealthy now, or outliers for too long."""
+        """True while the estimator is to be distrusted: unhealthy now, or outliers over too much of the window."""
+        outlier = not math.isfinite(nis) or nis > self.cfg.max_nis
+        last = self._last
+        if last is not None and t_s > last[0]:
+            # the interval since the previous sample counts as outlier if either end was one
+            bad = (t_s - last[0]) if (outlier or last[1]) else 0.0
+            self._samples.append((t_s, bad))
+            self._bad_s += bad
+        self._last = (t_s, outlier)
+        start = t_s - self.cfg.outlier_window_s
+        while self._samples and self._samples[0][0] <= start:
+            self._bad_s -= self._samples.popleft()[1]
         if not healthy or not math.isfinite(nis):
             return True
-        if nis > self.cfg.max_nis:
-            if self._bad_since is None:
-                self._bad_since = t_s
-            return t_s - self._bad_since >= self.cfg.outlier_time_s
-        self._bad_since = None
+        return self._bad_s >= self.cfg.outlier_fraction * self.cfg.outlier_window_s - 1e-12
+
+
+class RunawayGuard:
+    """Stops an interaction that the force estimate alone would let run away: a reference held
+    against the geofence for more than `runaway_wall_s`, a reference still moving while the
+    innovations say the model is off (`runaway_outlier_fraction` of the watch window), or an
+    interaction longer than `max_interaction_s`. None of these reads f̂, so a biased estimate
+    (a wrong thrust curve, saturated motors) cannot keep it going. Also keeps the geofence
+    episodes, so the operator is told once per episode, not once per tick."""
+
+    def __init__(self, cfg: SafetyConfig):
+        self.cfg = cfg
+        self._wall_since: float | None = None
+        self._off_wall_since: float | None = None
+        self._interaction_since: float | None = None
+        self.wall_episode = False  # the reference touched the fence and has not left it for WALL_EPISODE_GAP_S
+
+    def touched_wall(self, t_s: float, touched: bool) -> bool:
+        """Feed whether the reference is at the fence; True when a new episode starts (say it once)."""
+        if touched:
+            self._off_wall_since = None
+            if self._wall_since is None:
+                self._wall_since = t_s
+            new = not self.wall_episode
+            self.wall_episode = True
+            return new
+        self._wall_since = None
+        if self.wall_episode:
+            if self._off_wall_since is None:
+                self._off_wall_since = t_s
+            elif t_s - self._off_wall_since >= WALL_EPISODE_GAP_S:
+                self.wall_episode = False
         return False
+
+    def check(self, t_s: float, interacting: bool, ref_speed_m_s: float, outlier_fraction: float) -> str | None:
+        """The reason to stop the interaction now, or None."""
+        if not interacting:
+            self._interaction_since = None
+            return None
+        if self._interaction_since is None:
+            self._interaction_since = t_s
+        cfg = self.cfg
+        if self._wall_since is not None and t_s - self._wall_since >= cfg.runaway_wall_s:
+            return f"reference against the geofence for {t_s - self._wall_since:.1f} s"
+        if outlier_fraction >= cfg.runaway_outlier_fraction and ref_speed_m_s > MOVING_M_S:
+            return (f"reference moving at {ref_speed_m_s:.2f} m/s while {100 * outlier_fraction:.0f} % of the "
+                    f"last {cfg.outlier_window_s:g} s of poses disagree with the model")
+        if t_s - self._interaction_since >= cfg.max_interaction_s:
+            return f"interaction for {t_s - self._interaction_since:.0f} s without a pause"
+        return None

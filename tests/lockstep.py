@@ -34,6 +34,7 @@ class Trace:
     ref: list = field(default_factory=list)
     ref_v: list = field(default_factory=list)
     thrust: list = field(default_factory=list)
+    rates: list = field(default_factory=list)
     hover_thrust: list = field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -43,6 +44,8 @@ class Trace:
         """(flight-log columns, truth columns) as groundstation.report.evaluate_columns wants them."""
         a = self.arrays()
         log = {"t_s": a["t_s"], "mode": a["mode"], "hover_thrust": a["hover_thrust"]}
+        for i, c in enumerate(("p_rad_s", "q_rad_s", "r_rad_s")):
+            log[c] = a["rates"][:, i]
         truth = {"t_mono_s": a["t_s"], "armed": (a["mode"] != "landed") & (a["mode"] != "idle")}
         for i, ax in enumerate("xyz"):
             log[f"f{ax}_n"] = a["f_hat"][:, i]
@@ -117,6 +120,7 @@ class Lockstep:
         tr.ref.append(s.reference_ned_m)
         tr.ref_v.append(s.reference_velocity_ned_m_s)
         tr.thrust.append(cmd.thrust_norm)
+        tr.rates.append(np.array(cmd.rates_frd_rad_s, float))
         tr.hover_thrust.append(s.hover_thrust)
 
     def report(self) -> dict:

@@ -4,6 +4,11 @@ Per axis of world NED:  M(ẍd − ẍr) + D(ẋd − ẋr) + K(xd − xr) = −
 In position mode it passes the desired trajectory through. When interaction ends the reference is
 brought to rest with time constant `brake_time_s` (position and velocity stay continuous), and then
 holds where it stopped, which is where the hand left the vehicle.
+
+The reference's acceleration stays continuous, because the commanded tilt follows it: when the
+admittance starts (at the threshold crossing, see ControlLoop._speculate) its acceleration is faded
+in over ENTRY_BLEND_S from what the reference was doing, usually nothing; braking reaches its
+deceleration through a bounded jerk. Both bound the tilt rate they ask for to about jerk / g.
 """
 
 from __future__ import annotations
@@ -13,9 +18,8 @@ import numpy as np
 from groundstation.config import AdmittanceConfig
 from groundstation.control.position import Reference
 
-STOPPED_M_S = 0.005
-BRAKE_ACCEL_MAX_M_S2 = 2.0  # what the position loop can follow without lagging behind
-BRAKE_JERK_M_S3 = 15.0  # the braking acceleration builds up, so the vehicle's tilt does not jump
+BRAKE_JERK_M_S3 = 3.0  # tilt rate ≲ jerk / g ≈ 0.3 rad/s while stopping
+ENTRY_BLEND_S = 0.15  # at the threshold (0.3 N / 0.5 kg) the admittance starts at 0.6 m/s² ≈ 3.5° of tilt
 
 
 class Admittance:
@@ -25,6 +29,10 @@ class Admittance:
         self.velocity_ned_m_s = np.zeros(3)
         self.accel_ned_m_s2 = np.zeros(3)
         self.jerk_ned_m_s3: np.ndarray | None = None
+        self._blend = 1.0  # weight of the admittance's own acceleration (< 1 just after entering)
+        self._entry_accel = np.zeros(3)
+        self._stop: Stop | None = None  # the planned stop while braking
+        self._stop_t_s = 0.0
 
     def set_params(self, cfg: AdmittanceConfig) -> None:
         """Change M, D, K at run time; the reference state is kept, so nothing jumps."""
@@ -34,6 +42,7 @@ class Admittance:
         self._k = np.asarray(cfg.stiffness_n_per_m)
 
     def reset(self, position_ned_m: np.ndarray) -> None:
+        self._stop = None
         self.position_ned_m = np.array(position_ned_m, float)
         self.velocity_ned_m_s = np.zeros(3)
         self.accel_ned_m_s2 = np.zeros(3)
@@ -41,10 +50,17 @@ class Admittance:
 
     def track(self, desired: Reference) -> None:
         """Position mode: Λr = Λd."""
+        self._stop = None
         self.position_ned_m = np.array(desired.position_ned_m, float)
         self.velocity_ned_m_s = np.array(desired.velocity_ned_m_s, float)
         self.accel_ned_m_s2 = np.array(desired.accel_ned_m_s2, float)
         self.jerk_ned_m_s3 = desired.jerk_ned_m_s3
+
+    def begin_interaction(self) -> None:
+        """The next admit() steps fade eq. (3) in from the reference's present acceleration."""
+        self._stop = None
+        self._blend = 0.0
+        self._entry_accel = self.accel_ned_m_s2.copy()
 
     def admit(self, dt_s: float, force_ned_n: np.ndarray, desired: Reference) -> None:
         """Interaction mode: integrate eq. (3) over dt with the estimated force as input."""
@@ -53,24 +69,27 @@ class Admittance:
             + self._k * (desired.position_ned_m - self.position_ned_m)
             + force_ned_n
         ) / self._m
+        if self._blend < 1.0:
+            self._blend = min(self._blend + dt_s / ENTRY_BLEND_S, 1.0)
+            accel = self._entry_accel + self._blend * (accel - self._entry_accel)
         self.jerk_ned_m_s3 = None  # f̂ is noisy: its derivative would only shake the vehicle
         self._integrate(dt_s, accel)
 
     def brake(self, dt_s: float) -> bool:
         """Bring the reference to rest; True once it has stopped (it then holds still).
 
-        The deceleration is −v/brake_time, bounded, and reached through a bounded jerk: position,
-        velocity and acceleration of the reference all stay continuous."""
-        if np.all(np.abs(self.velocity_ned_m_s) < STOPPED_M_S):
-            self.velocity_ned_m_s[:] = 0.0
-            self.accel_ned_m_s2[:] = 0.0
+        The stop is planned once, from the reference's velocity and acceleration when braking
+        starts (see Stop): position, velocity and acceleration stay continuous, the jerk bounded,
+        and the reference does not overshoot and come back."""
+        if self._stop is None:
+            self._stop = Stop(self.position_ned_m, self.velocity_ned_m_s, self.accel_ned_m_s2, self.cfg.brake_time_s)
+            self._stop_t_s = 0.0
+        self._stop_t_s += dt_s
+        self.position_ned_m, self.velocity_ned_m_s, self.accel_ned_m_s2, self.jerk_ned_m_s3 = self._stop.at(self._stop_t_s)
+        if self._stop_t_s >= self._stop.duration_s:
+            self._stop = None
             self.jerk_ned_m_s3 = None
             return True
-        target = np.clip(-self.velocity_ned_m_s / self.cfg.brake_time_s, -BRAKE_ACCEL_MAX_M_S2, BRAKE_ACCEL_MAX_M_S2)
-        step = BRAKE_JERK_M_S3 * dt_s
-        change = np.clip(target - self.accel_ned_m_s2, -step, step)
-        self.jerk_ned_m_s3 = change / dt_s if dt_s > 0 else None
-        self._integrate(dt_s, self.accel_ned_m_s2 + change)
         return False
 
     def reference(self, yaw_rad: float) -> Reference:
@@ -82,3 +101,36 @@ class Admittance:
         self.accel_ned_m_s2 = accel
         self.velocity_ned_m_s = self.velocity_ned_m_s + accel * dt_s
         self.position_ned_m = self.position_ned_m + self.velocity_ned_m_s * dt_s
+
+
+class Stop:
+    """A stop from (p0, v0, a0) (world NED): per axis v(τ) = v0·h00(τ) + T·a0·h10(τ), the cubic
+    Hermite basis on τ = t/T, so velocity and acceleration reach zero together at T, at least
+    `min_duration_s` and long enough that the jerk stays within BRAKE_JERK_M_S3. Its jerk is linear
+    in τ, largest at an end: (6 v0 + 4 T a0)/T² at the start, (6 v0 + 2 T a0)/T² at the end. A
+    reference still accelerating along its velocity (a hand that pushed hard until the operator's
+    hold) would take long at that jerk, and go far: it may stop three times as sharply."""
+
+    def __init__(self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, min_duration_s: float):
+        self.p0, self.v0, self.a0 = np.array(p0, float), np.array(v0, float), np.array(a0, float)
+        jerk = BRAKE_JERK_M_S3 * (3.0 if float(self.v0 @ self.a0) > 0.0 else 1.0)
+        T = max(min_duration_s, 1e-3)
+        while self._peak_jerk(T) > jerk and T < 30.0:
+            T *= 1.05
+        self.duration_s = T
+
+    def _peak_jerk(self, T: float) -> float:
+        v0, a0 = self.v0, self.a0
+        return float(max(np.abs(6 * v0 + 4 * T * a0).max(), np.abs(6 * v0 + 2 * T * a0).max())) / T**2
+
+    def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, acceleration, jerk) t_s after the stop began; at rest after its end."""
+        T = self.duration_s
+        u = min(max(t_s / T, 0.0), 1.0)
+        v0, a0 = self.v0, self.a0
+        # h00 = 1 − 3u² + 2u³, h10 = u − 2u² + u³, their derivatives and integrals (in u)
+        v = v0 * (1 - 3 * u**2 + 2 * u**3) + T * a0 * (u - 2 * u**2 + u**3)
+        a = (v0 * (-6 * u + 6 * u**2) + T * a0 * (1 - 4 * u + 3 * u**2)) / T
+        j = (v0 * (-6 + 12 * u) + T * a0 * (-4 + 6 * u)) / T**2
+        p = self.p0 + T * (v0 * (u - u**3 + 0.5 * u**4) + T * a0 * (0.5 * u**2 - 2 * u**3 / 3 + 0.25 * u**4))
+        return p, v, a, j

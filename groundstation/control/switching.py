@@ -19,6 +19,11 @@ class SwitchingRule:
         self.interacting = False
         self._since_s = None
 
+    @property
+    def counting_entry(self) -> bool:
+        """A crossing towards interaction is being timed (|f̂| above the threshold, dwell not over)."""
+        return self._since_s is not None and not self.interacting
+
     def dwell_elapsed_s(self, t_s: float) -> float:
         """How long the crossing that may switch the mode has lasted (0 when none is running)."""
         return 0.0 if self._since_s is None else t_s - self._since_s

@@ -36,6 +36,7 @@ from groundstation.config import Config  # noqa: E402
 from groundstation.link import px4  # noqa: E402
 from groundstation.link.base import odometry_pose_covariance  # noqa: E402
 from groundstation.link.signing import Signing, read_key  # noqa: E402
+from groundstation.link.timesync import VehicleClock  # noqa: E402
 from groundstation.types import Command, LandedState, Pose, VehicleStatus  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -45,6 +46,7 @@ ACK_TIMEOUT_S = 0.5
 ACK_RETRIES = 3
 MAX_DATAGRAMS_PER_WAKEUP = 100
 SIGNING_LINK_ID = 0
+TIMESYNC_FAST_S, TIMESYNC_FAST_HZ, TIMESYNC_HZ = 3.0, 10.0, 2.0  # quick to sync at connect, then enough to follow the drift
 
 
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid low 16, high 8
@@ -283,10 +285,13 @@ class MavlinkLink:
         self._heartbeat_seen = asyncio.Event()
         self._odo_cov = odometry_pose_covariance(cfg, math.nan)
         self._odo_tail = _odometry_tail(self._odo_cov)
+        self.clock = VehicleClock()  # the vehicle's boot clock (time_boot_ms, time_usec) against time.monotonic()
+        self._timesync: asyncio.Task | None = None
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def connect(self) -> None:
         self._port.open()
+        self._timesync = asyncio.create_task(self._timesync_task())
         try:
             await asyncio.wait_for(self._heartbeat_seen.wait(), self.cfg.link.heartbeat_timeout_s)
         except asyncio.TimeoutError:
@@ -299,7 +304,16 @@ class MavlinkLink:
                                f"within {self.cfg.link.heartbeat_timeout_s:.0f} s{hint}") from None
 
     def close(self) -> None:
+        if self._timesync is not None:
+            self._timesync.cancel()
         self._port.release(self)
+
+    async def _timesync_task(self) -> None:
+        started = time.monotonic()
+        while True:
+            self._conn.mav.timesync_send(0, time.monotonic_ns())
+            fast = time.monotonic() - started < TIMESYNC_FAST_S
+            await asyncio.sleep(1.0 / (TIMESYNC_FAST_HZ if fast else TIMESYNC_HZ))
 
     # ---- receiving (from the port: a valid frame of our vehicle) ---------------------------
     def accept(self, msg) -> None:
@@ -319,6 +333,12 @@ class MavlinkLink:
             fut = self._acks.get(msg.command)
             if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 fut.set_result(msg.result)
+        elif kind == "TIMESYNC":
+            now_ns = time.monotonic_ns()
+            if msg.tc1 == 0:  # the vehicle's request: our clock, the one ODOMETRY's time_usec is on
+                self._conn.mav.timesync_send(now_ns, msg.ts1)
+            else:
+                self.clock.on_reply(msg.tc1, msg.ts1, now_ns)
         elif kind == "PARAM_VALUE":
             fut = self._params.get(msg.param_id)
             if fut is not None and not fut.done():
@@ -371,7 +391,8 @@ class MavlinkLink:
         p, q = pose.position_ned_m, pose.q_frd_to_ned
         x, y, z = p.tolist() if type(p) is np.ndarray else (float(v) for v in p)
         qw, qx, qy, qz = q.tolist() if type(q) is np.ndarray else (float(v) for v in q)
-        time_usec = int(time.time() * 1e6)
+        # the capture time on the clock our TIMESYNC answers carry: PX4 maps it onto its own
+        time_usec = int(pose.t_s * 1e6)
         if FAST_ENCODING:
             # everything after q is the same in every frame: packed once (_odometry_tail)
             frame = ODOMETRY_ENCODER.frame(

@@ -238,8 +238,11 @@ class MavsdkLink:
         if self._direct_now is None:
             return
         p, q = pose.position_ned_m, pose.q_frd_to_ned
+        # the capture time on the monotonic clock, as the pymavlink link stamps it: MAVSDK's core keeps
+        # its time on std::chrono::steady_clock (CLOCK_MONOTONIC on Linux), so if it answers PX4's
+        # TIMESYNC the two agree; if nobody answers, PX4 stamps the pose on arrival
         fields = {
-            "time_usec": int(time.time() * 1e6), "frame_id": MAV_FRAME_LOCAL_NED, "child_frame_id": MAV_FRAME_BODY_FRD,
+            "time_usec": int(pose.t_s * 1e6), "frame_id": MAV_FRAME_LOCAL_NED, "child_frame_id": MAV_FRAME_BODY_FRD,
             "x": float(p[0]), "y": float(p[1]), "z": float(p[2]), "q": [float(v) for v in q],
             "vx": None, "vy": None, "vz": None, "rollspeed": None, "pitchspeed": None, "yawspeed": None,
             "pose_covariance": self._odo_cov, "velocity_covariance": [None] * 21,

@@ -23,6 +23,7 @@ class MocapStats:
     bad_packets: int = 0
     other_bodies: int = 0
     tracking_lost: int = 0
+    skipped: dict = field(default_factory=dict)  # reason -> frames that arrived but made no pose
     _arrivals: deque = field(default_factory=lambda: deque(maxlen=200))
     _latencies: deque = field(default_factory=lambda: deque(maxlen=200))
 
@@ -31,6 +32,9 @@ class MocapStats:
         self._arrivals.append(arrival_s)
         if latency_s is not None:
             self._latencies.append(latency_s)
+
+    def skip(self, reason: str) -> None:
+        self.skipped[reason] = self.skipped.get(reason, 0) + 1
 
     @property
     def rate_hz(self) -> float:
@@ -45,7 +49,7 @@ class MocapStats:
 
     def as_dict(self) -> dict:
         return {"frames": self.frames, "dropped": self.dropped, "bad_packets": self.bad_packets,
-                "other_bodies": self.other_bodies, "tracking_lost": self.tracking_lost,
+                "other_bodies": self.other_bodies, "tracking_lost": self.tracking_lost, "skipped": dict(self.skipped),
                 "rate_hz": round(self.rate_hz, 1),
                 "latency_ms": None if self.latency_s is None else round(1e3 * self.latency_s, 2)}
 

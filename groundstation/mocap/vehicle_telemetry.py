@@ -10,7 +10,11 @@ vehicle the force estimator is judging. It is never sent back to the vehicle as 
 Both messages are already NED / FRD (no frame conversion). A pose is made on each
 LOCAL_POSITION_NED from the latest ATTITUDE_QUATERNION, its attitude carried to the position's
 time_boot_ms with the body rates the same message reports. time_boot_ms is mapped onto our clock
-by `RemoteClock` with no fixed latency: PX4 sends its estimate when it is computed.
+by the link's TIMESYNC estimate of the vehicle's clock (drift included) once it has one, and until
+then by `RemoteClock` (the fastest arrival, with no fixed latency: PX4 sends its estimate when it
+is computed). A position that makes no pose is counted by its reason in `stats.skipped` (repeated
+or late, no attitude within MAX_ATTITUDE_AGE_S, non-finite); nothing is counted as lost in transit
+on a guess from the stream rate, since PX4 does not keep the rate it was asked for.
 
 The adapter reads the link's messages through the link's `on_message` hook (both links have it),
 chaining whatever observer was there before, and sends the interval requests with `link.command`.
@@ -100,21 +104,23 @@ class VehicleTelemetryMocap:
         t_boot = msg.time_boot_ms * 1e-3
         if self._last_boot_s is not None:
             if t_boot <= self._last_boot_s:
-                return  # repeated or late
-            if all(self.rates_accepted.get(m) for m in (ATTITUDE_QUATERNION, LOCAL_POSITION_NED)):
-                # MAVLink has no per-message frame number: a gap of n intervals is n - 1 lost
-                missed = round((t_boot - self._last_boot_s) * self.rate_hz) - 1
-                self.stats.dropped += max(missed, 0)
+                self.stats.skip("repeated or late")
+                return
         self._last_boot_s = t_boot
         p = np.array([msg.x, msg.y, msg.z], float)
         att = self._attitude
-        tracked = att is not None and abs(t_boot - att[0]) <= MAX_ATTITUDE_AGE_S and bool(np.all(np.isfinite(p)))
-        self._frames.tracking(tracked)
-        if not tracked:
+        finite = bool(np.all(np.isfinite(p)))
+        fresh = att is not None and abs(t_boot - att[0]) <= MAX_ATTITUDE_AGE_S
+        self._frames.tracking(finite and fresh)
+        if not (finite and fresh):
+            self.stats.skip("non-finite" if not finite else "no attitude within 50 ms")
             return
         t_att, q, rates = att
         q = frames.quat_normalize(frames.quat_mul(q, frames.quat_exp(rates * (t_boot - t_att))))
-        t_capture = self.clock.to_local(t_boot, arrival_s)
+        t_capture = self.clock.to_local(t_boot, arrival_s)  # keeps its drift estimate current either way
+        vehicle_clock = getattr(self._link, "clock", None)
+        if vehicle_clock is not None and vehicle_clock.synced:
+            t_capture = vehicle_clock.to_local_s(t_boot)
         self.stats.record(arrival_s, arrival_s - t_capture)
         self._queue.put(Pose(t_capture, p, q, self.body_name, arrival_s))
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import AdmittanceConfig
-from groundstation.control.admittance import BRAKE_ACCEL_MAX_M_S2, BRAKE_JERK_M_S3, Admittance
+from groundstation.control.admittance import BRAKE_JERK_M_S3, Admittance
 from groundstation.control.position import Reference
 
 CFG = AdmittanceConfig(mass_kg=(0.5, 0.5, 0.5), damping_ns_per_m=(0.5, 0.5, 0.5),
@@ -32,25 +32,29 @@ def test_stiffness_pulls_back_to_desired():
     assert np.linalg.norm(adm.position_ned_m) < 1e-3
 
 
-def test_brake_is_continuous_and_stops():
+def test_brake_is_continuous_and_stops_without_overshoot():
     adm = Admittance(CFG)
     adm.reset(np.zeros(3))
     for _ in range(500):
         adm.admit(0.01, np.array([1.0, 0.0, 0.0]), HOLD)
-    x0, v0 = adm.position_ned_m.copy(), float(adm.velocity_ned_m_s[0])
-    prev_x, prev_v, prev_a = x0.copy(), v0, float(adm.accel_ned_m_s2[0])
+    adm.admit(0.01, np.zeros(3), HOLD)  # the hand lets go: the reference is decelerating
+    x0, v0, a0 = adm.position_ned_m.copy(), float(adm.velocity_ned_m_s[0]), float(adm.accel_ned_m_s2[0])
+    assert v0 > 1.0 and a0 < -1.0
+    prev_x, prev_v, prev_a = x0.copy(), v0, a0
     steps = 0
     while not adm.brake(0.01):
         steps += 1
-        assert abs(adm.accel_ned_m_s2[0] - prev_a) <= BRAKE_JERK_M_S3 * 0.01 + 1e-12  # no jerk spike
-        assert abs(adm.accel_ned_m_s2[0]) <= BRAKE_ACCEL_MAX_M_S2 + 1e-12
-        assert abs(adm.velocity_ned_m_s[0] - prev_v) <= BRAKE_ACCEL_MAX_M_S2 * 0.01 + 1e-12
+        a, v = float(adm.accel_ned_m_s2[0]), float(adm.velocity_ned_m_s[0])
+        assert abs(a - prev_a) <= BRAKE_JERK_M_S3 * 0.01 * 1.01  # no jerk spike, from the first step on
+        assert 0.0 <= v <= prev_v + 1e-12  # slows down monotonically and never backs up
         assert np.linalg.norm(adm.position_ned_m - prev_x) <= abs(prev_v) * 0.01 + 1e-9
-        prev_x, prev_v, prev_a = adm.position_ned_m.copy(), float(adm.velocity_ned_m_s[0]), float(adm.accel_ned_m_s2[0])
-        assert steps < 1000
-    travel = adm.position_ned_m[0] - x0[0]
-    a_max, ramp_s = BRAKE_ACCEL_MAX_M_S2, BRAKE_ACCEL_MAX_M_S2 / BRAKE_JERK_M_S3
-    assert v0 * CFG.brake_time_s * 0.5 < travel < v0**2 / (2 * a_max) + v0 * (CFG.brake_time_s + ramp_s)
-    np.testing.assert_array_equal(adm.velocity_ned_m_s, 0.0)
+        prev_x, prev_v, prev_a = adm.position_ned_m.copy(), v, a
+        assert steps < 3000
+    T = steps * 0.01
+    assert T >= CFG.brake_time_s
+    # the stop's length: ∫ v = v0 T/2 + a0 T²/12 for the cubic velocity profile
+    assert adm.position_ned_m[0] - x0[0] == pytest.approx(v0 * T / 2 + a0 * T**2 / 12, rel=0.05)
+    np.testing.assert_allclose(adm.velocity_ned_m_s, 0.0, atol=1e-12)
+    np.testing.assert_allclose(adm.accel_ned_m_s2, 0.0, atol=1e-12)
 
 

@@ -49,3 +49,22 @@ def test_frame_tracker_counts_gaps_repeats_and_lost_events():
 ])
 def test_mavsdk_url(url, expected):
     assert mavsdk_url(url) == expected
+
+
+@pytest.mark.parametrize("skew", [0.0016, -0.0016, 0.0])
+def test_remote_clock_follows_a_drifting_clock(skew):
+    """A vehicle clock running 0.16 % slow or fast (PX4 SITL in lockstep), jittery delays: the capture
+    time stays right to ~1 ms over minutes, where a fixed offset would be ~30 ms off."""
+    import numpy as np
+
+    rng = np.random.default_rng(2)
+    clock = RemoteClock()
+    worst = 0.0
+    for i in range(120 * 50):  # two minutes at 50 Hz
+        capture = 500.0 + 0.02 * i  # our clock
+        remote = 3.0 + (capture - 500.0) * (1 - skew)
+        delay = 0.001 + rng.exponential(0.002)
+        t = clock.to_local(remote, capture + delay)
+        if i > 50 * 30:
+            worst = max(worst, abs(t - capture))
+    assert worst < 0.0015

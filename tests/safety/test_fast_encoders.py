@@ -66,13 +66,11 @@ def test_setpoint_and_odometry_frames_are_pymavlinks(tmp_path, monkeypatch, sign
             assert link.send(Command(i * 0.01, thrust, rates))
             ref.set_attitude_target_send(123456, *link.target, gs_mavlink.IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
                                          *rates.tolist(), thrust)
-            t_unix = 1.7e9 + i * 0.01
-            monkeypatch.setattr(gs_mavlink.time, "time", lambda: t_unix)
             pos = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.choice([0.0, rng.uniform(-3, 0)])])
             q = np.array([rng.uniform(-1, 1) for _ in range(4)])
             link.send_pose(Pose(i * 0.01, pos, q / np.linalg.norm(q)))
             nan = math.nan
-            ref.odometry_send(int(t_unix * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            ref.odometry_send(int(i * 0.01 * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
                               *pos.tolist(), (q / np.linalg.norm(q)).tolist(), nan, nan, nan, nan, nan, nan,
                               link._odo_cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
         assert sent.frames == expected.frames
