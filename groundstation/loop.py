@@ -172,7 +172,7 @@ class ControlLoop:
         self._set_mode(now_s, Mode.LANDING, "landing")
         return True
 
-    def hold(self, now_s: float) -> None:
+    def hold(self, now_s: float, by: str = "operator") -> None:
         """Leave interaction and freeze the reference where it is (it brakes to a stop first); a
         crossing still being timed is dropped, and its reference returns to the hold point."""
         if self._speculating:  # never committed: back to the hold point
@@ -182,7 +182,7 @@ class ControlLoop:
         elif self.mode == Mode.INTERACTION:
             self.switching.reset()
             self._braking = True
-            self._set_mode(now_s, Mode.POSITION, "hold (operator)")
+            self._set_mode(now_s, Mode.POSITION, f"hold ({by})")
 
     def set_admittance_enabled(self, now_s: float, enabled: bool) -> bool:
         """Arm or disarm the admittance; arming is refused (False, and a line why) while the
@@ -416,7 +416,7 @@ class ControlLoop:
         if bad and self._estimator_bad_since is None:
             self._estimator_bad_since = now_s
             self.events.append((now_s, f"estimator unhealthy (NIS {self._nis:.0f}): holding"))
-            self.hold(now_s)
+            self.hold(now_s, "estimator")
         elif bad and now_s - self._estimator_bad_since >= self.cfg.safety.estimator_hold_s:
             self.enter_failsafe(now_s, f"estimator unhealthy for {now_s - self._estimator_bad_since:.1f} s")
         elif not bad and self._estimator_bad_since is not None:
@@ -443,13 +443,13 @@ class ControlLoop:
             self.switching.reset()
             self._speculating = False
             self.admittance.reset(self._hold)
-        self.hold(now_s)
+        self.hold(now_s, "guard")
 
     def _keep_in_envelope(self, now_s: float, dt_s: float) -> None:
         a = self.admittance
         a.position_ned_m, a.velocity_ned_m_s, a.accel_ned_m_s2, touched = self.envelope.limit(
             a.position_ned_m, a.velocity_ned_m_s, a.accel_ned_m_s2, self.mode == Mode.INTERACTION, dt_s)
-        if self._guard.touched_wall(now_s, touched):
+        if self._guard.touched_wall(now_s, touched or self.envelope.at_wall(a.position_ned_m)):
             self.events.append((now_s, "reference at the geofence: " + _fmt(a.position_ned_m)))
 
     def _finish_calibration(self, now_s: float) -> None:

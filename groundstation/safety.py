@@ -23,6 +23,7 @@ from groundstation.types import Pose
 JUMP_TOLERANCE_M = 0.05  # mocap noise and marker swaps below this are not "impossible"
 TRACKING_LAG_S = 0.15  # the vehicle follows a change of deceleration this late: start braking earlier
 WALL_ZONE_M = 0.5  # within this of a wall a push towards it fades out, so the wall absorbs it
+AT_WALL_M = 0.05  # this close to a wall the reference is at it
 WALL_EPISODE_GAP_S = 1.0  # off the fence this long ends a geofence episode (the next touch is news)
 MOVING_M_S = 0.05  # a reference slower than this is holding, not running away
 
@@ -94,6 +95,12 @@ class Envelope:
             elif f[i] < 0.0:
                 f[i] *= min(max((p[i] - lo[i]) / WALL_ZONE_M, 0.0), 1.0)
         return np.array(f)
+
+    def at_wall(self, position: np.ndarray) -> bool:
+        """The reference within AT_WALL_M of a wall of the box (where a push towards it has faded out)."""
+        p = _floats(position)
+        lo, hi = self._box
+        return any(p[i] > hi[i] - AT_WALL_M or p[i] < lo[i] + AT_WALL_M for i in range(3))
 
     def limit(self, position: np.ndarray, velocity: np.ndarray, accel: np.ndarray,
               interacting: bool, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
