@@ -173,10 +173,24 @@ class Config:
     mocap: MocapConfig
     log: LogConfig
     vehicles: tuple[FleetEntry, ...] = ()  # [[vehicles]]: empty = the one vehicle of the sections above
+    # "section.key" -> where its value came from (a file, --set, [[vehicles]] set), for the keys that
+    # did not keep their default; the daemon says where e.g. the mass it flies with came from
+    origins: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def origin(self, key: str) -> str:
+        """Where the value of "section.key" came from: a user's file, --set, or the defaults."""
+        return self.origins.get(key, f"the defaults ({DEFAULT_PATH.name})")
+
+    def user_set(self, key: str) -> bool:
+        """Whether "section.key" was written by the user (a file, --set, a fleet entry), not defaulted."""
+        return key in self.origins
 
     def replace(self, section: str, **values: Any) -> "Config":
         """A copy with some keys of one section changed (validated like a file)."""
-        return _build(_merge(_data(self), {section: values}, "--set"), "--set")
+        out = _build(_merge(_data(self), {section: values}, "--set"), "--set")
+        out.origins.update(self.origins)
+        out.origins.update({f"{section}.{k}": "--set" for k in values})
+        return out
 
     def fleet(self, source: str = "") -> list["Config"]:
         """One config per vehicle: the sections above with each `[[vehicles]]` entry's keys applied
@@ -193,7 +207,10 @@ class Config:
             for key, value in entry.overrides:
                 section, _, name = key.partition(".")
                 data = _merge(data, {section: {name: value}}, f"{where} set")
-            out.append(_build(data, where))
+            vehicle_cfg = _build(data, where)
+            vehicle_cfg.origins.update(self.origins)
+            vehicle_cfg.origins.update({key: f"{where} set" for key, _ in entry.overrides})
+            out.append(vehicle_cfg)
         return out
 
     def with_fleet(self, count: int) -> "Config":
@@ -224,11 +241,23 @@ MOCAP_UP_AXES = ("auto", "y", "z")
 def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
     """The default config, overridden by the file at `path`, then by `section.key=value` strings."""
     data = _read(DEFAULT_PATH)
+    origins = {}
     if path is not None:
-        data = _merge(data, _read(Path(path)), str(path))
+        user = _read(Path(path))
+        data = _merge(data, user, str(path))
+        origins.update(_keys_of(user, str(path)))
     for item in overrides:
-        data = _merge(data, _parse_override(item), "--set")
-    return _build(data, str(path) if path else str(DEFAULT_PATH))
+        new = _parse_override(item)
+        data = _merge(data, new, "--set")
+        origins.update(_keys_of(new, "--set"))
+    cfg = _build(data, str(path) if path else str(DEFAULT_PATH))
+    cfg.origins.update(origins)
+    return cfg
+
+
+def _keys_of(data: dict, source: str) -> dict:
+    return {f"{section}.{key}": source for section, values in data.items() if isinstance(values, dict)
+            for key in values}
 
 
 def _read(path: Path) -> dict:
@@ -243,7 +272,8 @@ def _read(path: Path) -> dict:
 
 def _data(cfg: Config) -> dict:
     """The config as the nested dict a file gives (the inverse of _build)."""
-    data = {f.name: dataclasses.asdict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name != "vehicles"}
+    data = {f.name: dataclasses.asdict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
+            if f.name not in ("vehicles", "origins")}
     data["vehicles"] = list(cfg.vehicles)
     return data
 
@@ -282,6 +312,8 @@ def _build(data: dict, source: str) -> Config:
     for sec_field in dataclasses.fields(Config):
         if sec_field.name == "vehicles":
             sections["vehicles"] = _fleet_entries(data.get("vehicles", []), source)
+            continue
+        if sec_field.name == "origins":
             continue
         cls = get_type_hints(Config)[sec_field.name]
         values = data.get(sec_field.name, {})

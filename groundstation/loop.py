@@ -21,6 +21,7 @@ from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
 from groundstation.estimation import ForceEstimator
+from groundstation.identification.thrust_curve import ThrustCurve
 from groundstation.mission import Descent, MinJerkMove, Ramp, TouchdownDetector
 from groundstation.safety import Envelope, EstimatorWatch, PoseGate, RunawayGuard
 from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
@@ -30,7 +31,7 @@ SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
 LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
 HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
-FAILSAFE_THRUST_OF_HOVER = 0.95  # sinks at about 0.5 m/s²: from 1 m it touches down at ~1 m/s
+FAILSAFE_THRUST_OF_G = 0.95  # sinks at about 0.5 m/s²: from 1 m it touches down at ~1 m/s
 
 
 @dataclass(frozen=True)
@@ -109,7 +110,7 @@ class ControlLoop:
         self.mode = Mode.IDLE
         self.admittance_enabled = True
         self.events: list[tuple[float, str]] = []  # (t_s, text); the runtime drains and logs them
-        self.hover_thrust = cfg.vehicle.hover_thrust
+        self.thrust = ThrustCurve(cfg.vehicle.hover_thrust)  # command → mass-normalized thrust
         self._torque_to_rate = cfg.vehicle.rate_time_constant_s / np.asarray(cfg.vehicle.inertia_kg_m2)
         self.force_offset_ned_n = np.zeros(3)
         self._history = CommandHistory()
@@ -207,9 +208,33 @@ class ControlLoop:
         self.switching.set_params(cfg)
         self.events.append((now_s, f"switching threshold={cfg.threshold_n} N dwell={cfg.dwell_s} s"))
 
+    @property
+    def hover_thrust(self) -> float:
+        return self.thrust.hover_thrust
+
     def set_hover_thrust(self, now_s: float, hover_thrust: float, source: str) -> None:
-        self.hover_thrust = hover_thrust
+        self.thrust.set_hover(hover_thrust)
         self.events.append((now_s, f"hover thrust {hover_thrust:.3f} ({source})"))
+
+    @property
+    def mass_kg(self) -> float:
+        return self.cfg.vehicle.mass_kg
+
+    def set_mass(self, now_s: float, mass_kg: float, source: str) -> None:
+        """The vehicle's mass, before flight: the estimator starts again with it from the next pose."""
+        if self.mode not in (Mode.IDLE, Mode.LANDED):
+            self.events.append((now_s, f"mass {mass_kg:.3f} kg ({source}) NOT applied: the vehicle is flying"))
+            return
+        self.cfg = self.cfg.replace("vehicle", mass_kg=mass_kg)
+        self.estimator = ForceEstimator(self.cfg.vehicle, self.cfg.estimator)
+        self._est_t_s = None
+        self._pred = self._est = None
+        self.events.append((now_s, f"mass {mass_kg:.3f} kg ({source})"))
+
+    def set_thrust_model(self, now_s: float, px4_factor: float, source: str) -> None:
+        """PX4's THR_MDL_FAC as the vehicle has it; until identified otherwise, taken as right."""
+        self.thrust = ThrustCurve(self.thrust.hover_thrust, px4_factor)
+        self.events.append((now_s, f"thrust curve: {self.thrust.describe()} ({source})"))
 
     def enter_failsafe(self, now_s: float, reason: str, action: str = "px4_land") -> None:
         """Land without trusting the pose: keep the vehicle level on the dead-reckoned attitude and
@@ -262,7 +287,7 @@ class ControlLoop:
             return self._send(Command.idle(now_s))
         # the commands sent since the last pose's capture are known: predict with the latest
         st = self._pred = self.estimator.predicted(
-            now_s, self._last_cmd.thrust_norm * frames.GRAVITY_M_S2 / self.hover_thrust,
+            now_s, self.thrust.accel_m_s2(self._last_cmd.thrust_norm),
             self._last_cmd.rates_frd_rad_s)
         if self.mode in (Mode.IDLE, Mode.LANDED):
             self._est = self.estimator.state()
@@ -299,7 +324,7 @@ class ControlLoop:
             self.admittance.reference(self._yaw), st.position_ned_m, st.velocity_ned_m_s,
             st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)
         self._tilt = out.tilt_rad
-        thrust = out.thrust_m_s2 * self.hover_thrust / frames.GRAVITY_M_S2
+        thrust = self.thrust.command(out.thrust_m_s2)
         thrust = min(max(thrust, self.cfg.controller.thrust_min), self.cfg.controller.thrust_max)
         if self.mode == Mode.LANDED:
             return self._send(Command.idle(now_s))
@@ -310,7 +335,7 @@ class ControlLoop:
         The runtime also asks the autopilot to land, which overrides this when it is accepted."""
         level = frames.quat_exp(np.array([0.0, 0.0, self._yaw]))
         rates = attitude_rates(q, level, self.controller.rate_gain)
-        return Command(now_s, FAILSAFE_THRUST_OF_HOVER * self.hover_thrust, rates)
+        return Command(now_s, self.thrust.command(FAILSAFE_THRUST_OF_G * frames.GRAVITY_M_S2), rates)
 
     def _advance_mission(self, now_s, dt, st, force, vehicle: VehicleStatus) -> None:
         m = self.cfg.mission
@@ -320,7 +345,7 @@ class ControlLoop:
             still_down = self._ground_z - float(st.position_ned_m[2]) < GROUND_CLEARANCE_M
             if still_down and self._ground_z - ref.position_ned_m[2] > LIFTOFF_REF_HEIGHT_M:
                 # the reference has left and the vehicle has not: it needs more thrust than we think
-                self.hover_thrust = min(self.hover_thrust + HOVER_SEARCH_PER_S * dt, self.cfg.controller.thrust_max)
+                self.thrust.set_hover(min(self.hover_thrust + HOVER_SEARCH_PER_S * dt, self.cfg.controller.thrust_max))
             goal = self._ramp.at(math.inf).position_ned_m
             if (self._ramp.done(now_s) and np.linalg.norm(st.position_ned_m - goal) < TAKEOFF_DONE_M
                     and np.linalg.norm(st.velocity_ned_m_s) < 0.2):
@@ -372,7 +397,7 @@ class ControlLoop:
                 self._pause(now_s, f"runaway guard: {runaway}")
         elif self.mode == Mode.LANDING:
             self.admittance.track(self._descent.at(now_s))
-            fraction = self._last_cmd.thrust_norm / self.hover_thrust
+            fraction = self.thrust.accel_m_s2(self._last_cmd.thrust_norm) / frames.GRAVITY_M_S2
             landed_flag = vehicle.landed_state == LandedState.ON_GROUND
             if self._touchdown.update(now_s, float(st.position_ned_m[2]), float(st.velocity_ned_m_s[2]),
                                       fraction) or (landed_flag and now_s - self._phase_t0 > 1.0):
@@ -457,11 +482,11 @@ class ControlLoop:
         forces = np.array([f for _, f, _ in self._calib])
         thrusts = np.array([u for _, _, u in self._calib])
         f_mean, u_mean = forces.mean(axis=0), float(thrusts.mean())
-        # v̇z = g − k u + fz/m with k = g/hover: a mean fz the vehicle does not feel is a wrong k
-        k = frames.GRAVITY_M_S2 / self.hover_thrust
-        k_true = k - f_mean[2] / (self.cfg.vehicle.mass_kg * u_mean)
+        # v̇z = g − c(u) + fz/m: a mean fz the vehicle does not feel is thrust the curve got wrong,
+        # so at u_mean the vehicle truly makes c(u_mean) − fz/m; the curve is re-scaled through that
         old = self.hover_thrust
-        self.hover_thrust = frames.GRAVITY_M_S2 / k_true
+        truly = self.thrust.accel_m_s2(u_mean) - f_mean[2] / self.cfg.vehicle.mass_kg
+        self.thrust.set_hover(self.thrust.hover_for(u_mean, truly))
         self.force_offset_ned_n = np.array([f_mean[0], f_mean[1], 0.0])
         self.estimator.shift_force(np.array([0.0, 0.0, -f_mean[2]]))
         self._calibrated_at = now_s
@@ -479,7 +504,7 @@ class ControlLoop:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),
         so the controller flies on a prediction that is integrated finely rather than extrapolated."""
         u, w = self._history.mean(self._est_t_s, now_s)
-        self.estimator.predict(now_s, u * frames.GRAVITY_M_S2 / self.hover_thrust, w)
+        self.estimator.predict(now_s, self.thrust.accel_m_s2(u), w)
         self._est_t_s = now_s
 
     def _fuse(self, pose: Pose) -> None:
@@ -492,7 +517,7 @@ class ControlLoop:
             self.estimator.initialize(pose, pose.t_s)
         else:
             u, w = self._history.mean(self._est_t_s, pose.t_s)
-            self.estimator.predict(pose.t_s, u * frames.GRAVITY_M_S2 / self.hover_thrust, w)
+            self.estimator.predict(pose.t_s, self.thrust.accel_m_s2(u), w)
             _, self._nis = self.estimator.update(pose)
         self._est_t_s = pose.t_s
         self._last_pose_t_s = pose.t_s

@@ -19,6 +19,7 @@ import numpy as np
 
 from groundstation.config import Config
 from groundstation.flightlog import FlightLog
+from groundstation.identification import vehicle_params
 from groundstation.link.base import VehicleLink
 from groundstation.loop import ControlLoop
 from groundstation.mocap.base import MocapAdapter
@@ -78,6 +79,7 @@ class Runtime:
         self.ticks = 0
         self.latency = LatencyWindow()
         self._forward_odometry = cfg.link.forward_odometry and getattr(mocap, "forwards_as_vision", True)
+        self.vehicle_params: dict[str, float | None] = {}
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def start(self) -> None:
@@ -85,12 +87,7 @@ class Runtime:
         self._tasks.append(asyncio.create_task(self._pose_task()))
         await self.link.connect()
         self._event(f"vehicle sysid {self.cfg.vehicle.sysid} connected, mode {self.link.status.flight_mode}")
-        hover = await self.link.read_param("MPC_THR_HOVER")
-        if hover is not None and 0.05 < hover < 0.95:
-            self.loop.set_hover_thrust(time.monotonic(), hover, "MPC_THR_HOVER from the vehicle")
-            self.link.status.hover_thrust_param = hover
-        else:
-            self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
+        await self._adopt_vehicle_params()
         if self.cfg.link.telemetry_hz > 0 and not hasattr(self.mocap, "bind_link"):
             self._spawn(self._trim_telemetry(self.cfg.link.telemetry_hz))
         # what exists by now (modules, config, tables) lives as long as the process: out of the
@@ -99,6 +96,30 @@ class Runtime:
         gc.freeze()
         self._guarding = True
         self._arm_watchdog(1.5 * self._watchdog_period_s)
+
+    async def _adopt_vehicle_params(self) -> None:
+        """What the vehicle tells, logged and used: its hover thrust and thrust curve; its mass only
+        where it knows it (PX4 SIH) and the user has not written one ("the mass is the user's")."""
+        params = await vehicle_params.read(self.link)
+        self.vehicle_params = params
+        self._event(vehicle_params.summary(params))
+        now = time.monotonic()
+        hover, factor, sih_mass = params["MPC_THR_HOVER"], params["THR_MDL_FAC"], params["SIH_MASS"]
+        if hover is not None and 0.05 < hover < 0.95:
+            self.loop.set_hover_thrust(now, hover, "MPC_THR_HOVER from the vehicle")
+            self.link.status.hover_thrust_param = hover
+        else:
+            self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
+        if factor is not None and 0.0 <= factor <= 1.0:
+            self.loop.set_thrust_model(now, factor, "THR_MDL_FAC from the vehicle")
+        origin, user_mass = self.cfg.origin("vehicle.mass_kg"), self.cfg.user_set("vehicle.mass_kg")
+        if not user_mass and sih_mass is not None and sih_mass > 0.0:
+            self.loop.set_mass(now, sih_mass, "SIH_MASS from the vehicle")
+        elif user_mass:
+            self._event(f"mass {self.loop.mass_kg:.3f} kg (from {origin})")
+        else:
+            self._event(f"mass {self.loop.mass_kg:.3f} kg from {origin}: the vehicle does not tell its mass; "
+                        "weigh it and set [vehicle] mass_kg, or the hand feels M and D scaled by the error")
 
     async def close(self) -> None:
         self._guarding = False
