@@ -90,6 +90,9 @@ class MissionConfig:
     calibration_s: float = _range(0.0, 30.0)
     min_height_m: float = _range(0.0, 50.0)
     offboard_timeout_s: float = _range(1.0, 120.0)
+    identify: bool = field()
+    identify_move_ned_m: Vec3 = _range(-2.0, 2.0)
+    identify_yaw_rad: float = _range(-1.0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
 from groundstation.estimation import ForceEstimator
+from groundstation.identification import flight_id
 from groundstation.identification.thrust_curve import ThrustCurve
 from groundstation.mission import Descent, MinJerkMove, Ramp, TouchdownDetector
 from groundstation.safety import Envelope, EstimatorWatch, PoseGate, RunawayGuard
@@ -28,6 +29,7 @@ from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
 
 GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
 SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
+RATE_FIT_MIN_R2 = 0.6  # a rate-loop fit explaining less of the measured rates is not used
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
 LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
 HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
@@ -130,6 +132,9 @@ class ControlLoop:
         self._touchdown: TouchdownDetector | None = None
         self._calib: list[tuple[float, np.ndarray, float]] = []  # (t_s, f̂ NED N, thrust_norm)
         self.noise_floor: noise_floor.NoiseFloor | None = None  # measured at the end of calibration
+        self._ident: flight_id.IdentificationMove | None = None  # the identification move, while it flies
+        self._ident_samples: flight_id.Samples | None = None
+        self.identified: flight_id.Identified | None = None
         self.admittance_note = ""  # why the admittance is off, when something other than the operator turned it off
         self._calibrated_at: float | None = None
         self._last_cmd = Command.idle(0.0)
@@ -353,12 +358,25 @@ class ControlLoop:
                 self._calib = []
                 self._calibrated_at = None
                 self._set_mode(now_s, Mode.CALIBRATING, "hover calibration")
+        elif self.mode == Mode.CALIBRATING and self._ident is not None:
+            ref = self._ident.at(now_s)
+            self._yaw = ref.yaw_rad
+            self.admittance.track(ref)
+            cmd = self._last_cmd
+            self._ident_samples.tick(now_s, st.velocity_ned_m_s, force, cmd.thrust_norm, cmd.rates_frd_rad_s)
+            if now_s - self._ident.t0_s >= self._ident.duration_s + flight_id.SETTLE_S:
+                self._finish_identification(now_s)
         elif self.mode == Mode.CALIBRATING:
             self.admittance.track(Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw))
             if self._calibrated_at is None:
                 self._calib.append((now_s, self._est.force_ned_n, self._last_cmd.thrust_norm))
                 if now_s - self._phase_t0 >= m.calibration_s:
                     self._finish_calibration(now_s)
+                    if m.identify:
+                        self._ident = flight_id.IdentificationMove(now_s, self._hold, self._yaw, m.identify_move_ned_m,
+                                                                   m.identify_yaw_rad)
+                        self._ident_samples = flight_id.Samples()
+                        self.events.append((now_s, "identifying: drag, thrust curve and rate loop on a short move"))
             elif now_s - self._calibrated_at >= SETTLE_S:
                 self.switching.reset()
                 self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
@@ -500,6 +518,27 @@ class ControlLoop:
             self.admittance_note = verdict
             self.events.append((now_s, verdict))
 
+    def _finish_identification(self, now_s: float) -> None:
+        """Fit what the move showed and fly with it: the drag goes into the estimator's model (so
+        f̂ is the external force only), a thrust gain off by more than its uncertainty re-shapes the
+        thrust curve, each rate-loop time constant that fitted well replaces the configured one."""
+        result = flight_id.fit(self._ident_samples, self.mass_kg, self.hover_thrust,
+                               self.thrust.gain_m_s2(self.hover_thrust))
+        self._ident = self._ident_samples = None
+        self.identified = result
+        self.events.append((now_s, result.summary()))
+        self.estimator.set_drag(np.maximum(result.drag_ns_per_m, 0.0))
+        gain = result.thrust_gain_m_s2
+        if gain is not None and abs(gain - self.thrust.gain_m_s2(self.hover_thrust)) > 3 * result.thrust_gain_sigma_m_s2:
+            self.thrust.set_motor_factor(flight_id.motor_factor_for(self.thrust, gain))
+            self.events.append((now_s, f"thrust curve: {self.thrust.describe()} (identified)"))
+        configured = self.cfg.vehicle.rate_time_constant_s
+        rates = [T if T is not None and r is not None and r > RATE_FIT_MIN_R2 else configured[i]
+                 for i, (T, r) in enumerate(zip(result.rate_time_constants_s, result.rate_fit_r2))]
+        self.estimator.set_rate_time_constants(np.array(rates))
+        self._torque_to_rate = np.array(rates) / np.asarray(self.cfg.vehicle.inertia_kg_m2)
+        self._calibrated_at = now_s  # settle once more before the admittance is armed
+
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),
         so the controller flies on a prediction that is integrated finely rather than extrapolated."""
@@ -513,6 +552,8 @@ class ControlLoop:
         if self._est_t_s is not None and pose.t_s <= self._est_t_s:
             self.gate.rejected["late"] += 1  # the filter has already dead-reckoned past its capture time
             return
+        if self._ident_samples is not None:
+            self._ident_samples.pose(pose.t_s, pose.q_frd_to_ned)
         if self._est_t_s is None:
             self.estimator.initialize(pose, pose.t_s)
         else:

@@ -1,0 +1,70 @@
+"""flight_id's fits on synthetic flights with known answers (the identification in real flight is
+checked against the simulator's truth in the flight tests)."""
+
+import numpy as np
+import pytest
+
+from groundstation import frames
+from groundstation.identification import flight_id
+from groundstation.identification.thrust_curve import ThrustCurve
+
+DT = 0.01
+MASS = 1.1
+HOVER = 0.55
+
+
+def synthetic(drag=(0.3, 0.25, 0.1), delta_gain=-8.0, lag_s=0.08, rate_tau=(0.05, 0.06, 0.25), seed=0):
+    rng = np.random.default_rng(seed)
+    move = flight_id.IdentificationMove(0.0, np.array([0.0, 0.0, -1.0]), 0.0)
+    t = np.arange(0.0, move.duration_s + flight_id.SETTLE_S, DT)
+    refs = [move.at(ti) for ti in t]
+    v = np.array([r.velocity_ned_m_s for r in refs])
+    du = -0.04 * np.array([r.accel_ned_m_s2[2] for r in refs])  # more thrust to climb
+    true_f = -np.asarray(drag) * v
+    true_f[:, 2] += MASS * delta_gain * du
+    k = round(lag_s / DT)
+    f_hat = np.vstack([np.repeat(true_f[:1], k, axis=0), true_f[:-k]]) + rng.normal(0, 0.03, true_f.shape)
+    s = flight_id.Samples()
+    cmd = np.column_stack([np.sin(3 * t), np.cos(2.3 * t), 0.3 * np.sin(1.7 * t)]) * 0.5
+    w = np.zeros(3)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for i, ti in enumerate(t):
+        s.tick(ti, v[i], f_hat[i], HOVER + du[i], cmd[i])
+        w = w + DT * (cmd[i] - w) / np.asarray(rate_tau)
+        q = frames.quat_normalize(frames.quat_mul(q, frames.quat_exp(w * DT)))
+        noisy = frames.quat_mul(q, frames.quat_exp(rng.normal(0, 0.0005, 3)))
+        s.pose(ti, noisy)
+    return s
+
+
+def test_drag_thrust_gain_and_rate_loop_are_recovered():
+    curve = ThrustCurve(HOVER)
+    model_gain = curve.gain_m_s2(HOVER)
+    r = flight_id.fit(synthetic(), MASS, HOVER, model_gain)
+    np.testing.assert_allclose(r.drag_ns_per_m, (0.3, 0.25, 0.1), atol=0.04)
+    assert all(e < 0.03 for e in r.drag_sigma_ns_per_m)
+    assert r.force_lag_s == pytest.approx(0.08, abs=0.015)
+    assert r.thrust_gain_m_s2 == pytest.approx(model_gain + 8.0, abs=1.5)
+    for T, want in zip(r.rate_time_constants_s, (0.05, 0.06, 0.25)):
+        assert T == pytest.approx(want, rel=0.25)
+    assert all(r2 > 0.9 for r2 in r.rate_fit_r2)
+    assert "identified: drag" in r.summary()
+
+
+def test_an_axis_that_was_not_excited_is_not_guessed():
+    s = synthetic()
+    s.rates_cmd_frd_rad_s = [np.array([c[0], c[1], 0.0]) for c in s.rates_cmd_frd_rad_s]
+    s.thrust_norm = [HOVER] * len(s.thrust_norm)
+    r = flight_id.fit(s, MASS, HOVER, ThrustCurve(HOVER).gain_m_s2(HOVER))
+    assert r.rate_time_constants_s[2] is None and r.thrust_gain_m_s2 is None
+    assert "not excited" in r.summary()
+
+
+def test_motor_factor_for_reproduces_a_gain():
+    curve = ThrustCurve(0.6, px4_factor=0.0)
+    quadratic = ThrustCurve(0.6, px4_factor=0.0, motor_factor=1.0)
+    k = flight_id.motor_factor_for(curve, quadratic.gain_m_s2(0.6))
+    assert k == pytest.approx(1.0, abs=1e-6)
+    k = flight_id.motor_factor_for(curve, 1.5 * curve.gain_m_s2(0.6))
+    probe = ThrustCurve(0.6, 0.0, k)
+    assert probe.gain_m_s2(0.6) == pytest.approx(1.5 * curve.gain_m_s2(0.6), rel=1e-6)
