@@ -52,6 +52,8 @@ class ControllerConfig:
     thrust_max: float = _range(0.0, 1.0)
     feedforward: bool = field()
     force_compensation: bool = field()
+    torque_compensation_time_constant_s: float = _range(0.05, 100.0)
+    torque_compensation_max_rad_s: float = _range(0.0, 2.0)
     rate_hz: float = _range(50.0, 1000.0)
 
 

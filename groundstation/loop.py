@@ -20,6 +20,7 @@ from groundstation.control import noise_floor
 from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
+from groundstation.control.torque_compensation import TorqueCompensation
 from groundstation.estimation import ForceEstimator
 from groundstation.identification import flight_id
 from groundstation.identification.thrust_curve import ThrustCurve
@@ -114,6 +115,8 @@ class ControlLoop:
         self.events: list[tuple[float, str]] = []  # (t_s, text); the runtime drains and logs them
         self.thrust = ThrustCurve(cfg.vehicle.hover_thrust)  # command → mass-normalized thrust
         self._torque_to_rate = cfg.vehicle.rate_time_constant_s / np.asarray(cfg.vehicle.inertia_kg_m2)
+        self._torque_compensation = TorqueCompensation(cfg.controller.torque_compensation_time_constant_s,
+                                                       cfg.controller.torque_compensation_max_rad_s)
         self.force_offset_ned_n = np.zeros(3)
         self._history = CommandHistory()
         self._est_t_s: float | None = None
@@ -324,7 +327,11 @@ class ControlLoop:
         self._advance_mission(now_s, dt, st, force, vehicle)
         compensate = self.mode in (Mode.TAKEOFF, Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
             and not near_ground
-        torque_rate = self._torque_to_rate * est.torque_frd_nm if compensate else None
+        if compensate:
+            torque_rate = self._torque_compensation.update(dt, self._torque_to_rate * est.torque_frd_nm)
+        else:
+            torque_rate = None
+            self._torque_compensation.reset()
         out = self.controller.update(
             self.admittance.reference(self._yaw), st.position_ned_m, st.velocity_ned_m_s,
             st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)

@@ -68,3 +68,19 @@ def test_motor_factor_for_reproduces_a_gain():
     k = flight_id.motor_factor_for(curve, 1.5 * curve.gain_m_s2(0.6))
     probe = ThrustCurve(0.6, 0.0, k)
     assert probe.gain_m_s2(0.6) == pytest.approx(1.5 * curve.gain_m_s2(0.6), rel=1e-6)
+
+
+def test_torque_compensation_passes_a_bias_and_not_a_transient():
+    from groundstation.control.torque_compensation import TorqueCompensation
+
+    comp = TorqueCompensation(1.0, 0.1)
+    bias = np.array([0.01, -0.008, 0.005])
+    for _ in range(1000):  # 10 s of a steady offset: all of it
+        out = comp.update(0.01, bias)
+    np.testing.assert_allclose(out, bias, atol=1e-6)
+    comp.reset()
+    peak = 0.0
+    for k in range(300):  # a 2 Hz swing of ±0.9 rad/s (what an oscillation would feed back)
+        out = comp.update(0.01, np.array([0.0, 0.0, 0.9 * np.sin(2 * np.pi * 2 * k * 0.01)]))
+        peak = max(peak, abs(out[2]))
+    assert peak < 0.08  # a 1 s low-pass passes less than a tenth of it, and never beyond the clip
