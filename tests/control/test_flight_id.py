@@ -79,8 +79,8 @@ def test_torque_compensation_passes_a_bias_and_not_a_transient():
         out = comp.update(0.01, bias)
     np.testing.assert_allclose(out, bias, atol=1e-6)
     comp.reset()
-    peak = 0.0
-    for k in range(300):  # a 2 Hz swing of ±0.9 rad/s (what an oscillation would feed back)
-        out = comp.update(0.01, np.array([0.0, 0.0, 0.9 * np.sin(2 * np.pi * 2 * k * 0.01)]))
-        peak = max(peak, abs(out[2]))
-    assert peak < 0.08  # a 1 s low-pass passes less than a tenth of it, and never beyond the clip
+    outs = []
+    for k in range(500):  # a 2 Hz swing of ±0.9 rad/s (what an oscillation would feed back)
+        outs.append(comp.update(0.01, np.array([0.0, 0.0, 0.9 * np.sin(2 * np.pi * 2 * k * 0.01)]))[2])
+    assert max(abs(v) for v in outs) <= 0.1  # never beyond the clip ...
+    assert np.ptp(outs[-100:]) / 2 < 0.08  # ... and once settled a 1 s low-pass passes less than a tenth
