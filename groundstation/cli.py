@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+FLYING_COMMANDS = ("daemon", "tui", "demo", "reproduce")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -115,6 +118,12 @@ def main(argv: list[str] | None = None) -> int:
         cfg = config.load(args.config, args.set)
         if getattr(args, "signing_key", None):
             cfg = cfg.replace("link", signing_key_file=args.signing_key)
+        if args.command in FLYING_COMMANDS:
+            from groundstation import tuning
+
+            problem = tuning.verdict(cfg)
+            if problem:  # the near-hover analysis first: a set that would not fly stably never flies
+                raise config.ConfigError(f"refused by the near-hover analysis: {problem}")
         if args.command == "daemon":
             from groundstation import daemon
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation import frames
+from groundstation import frames, tuning
 from groundstation.config import AdmittanceConfig, Config, SwitchingConfig
 from groundstation.control import noise_floor
 from groundstation.control.admittance import Admittance
@@ -207,6 +207,21 @@ class ControlLoop:
             self.hold(now_s)
         self.events.append((now_s, f"admittance {'enabled' if enabled else 'disabled'}"))
         return True
+
+    def retune(self, now_s: float, section: str, values: dict) -> tuple[bool, str]:
+        """A live change of M, D, K, the threshold, the dwell or the controller's time constants,
+        applied only if the near-hover analysis (and the noise floor) says it may fly; (applied, why not)."""
+        new, why = tuning.live_change(self.cfg, section, values, self.noise_floor)
+        if new is None:
+            self.events.append((now_s, f"tuning [{section}] {values} {why}"))
+            return False, why
+        self.cfg = new
+        self.admittance.set_params(new.admittance)
+        self.switching.set_params(new.switching)
+        if section == "controller":
+            self.controller = PositionController(new.controller)
+        self.events.append((now_s, f"tuning [{section}] {values} applied"))
+        return True, ""
 
     def set_admittance_params(self, now_s: float, cfg: AdmittanceConfig) -> None:
         self.admittance.set_params(cfg)

@@ -12,7 +12,7 @@ force estimate after the calibration offset is removed, in newtons; world NED.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,6 +25,12 @@ class NoiseFloor:
     p95_n: float  # 95th percentile of single-sample |f̂|
     dwell_s: float
     duration_s: float  # how long it was measured
+    t_s: np.ndarray = field(repr=False, compare=False, default=None)  # the measurement, for other dwells
+    norm_n: np.ndarray = field(repr=False, compare=False, default=None)
+
+    def for_dwell(self, dwell_s: float) -> "NoiseFloor":
+        """The same measurement judged with another dwell (a shorter one holds higher levels)."""
+        return measure_norms(self.t_s, self.norm_n, dwell_s)
 
     @property
     def safe_threshold_n(self) -> float:
@@ -47,11 +53,13 @@ class NoiseFloor:
 
 def measure(t_s: np.ndarray, force_ned_n: np.ndarray, dwell_s: float) -> NoiseFloor:
     """The noise floor of force samples (N, 3) at times t_s (s, increasing), offset already removed."""
-    t = np.asarray(t_s, float)
-    norm = np.linalg.norm(np.asarray(force_ned_n, float), axis=1)
+    return measure_norms(np.asarray(t_s, float), np.linalg.norm(np.asarray(force_ned_n, float), axis=1), dwell_s)
+
+
+def measure_norms(t: np.ndarray, norm: np.ndarray, dwell_s: float) -> NoiseFloor:
     floor = running_min_max(t, norm, dwell_s) if len(t) else 0.0
     p95 = float(np.percentile(norm, 95)) if len(norm) else 0.0
-    return NoiseFloor(floor, p95, dwell_s, float(t[-1] - t[0]) if len(t) else 0.0)
+    return NoiseFloor(floor, p95, dwell_s, float(t[-1] - t[0]) if len(t) else 0.0, t, norm)
 
 
 def running_min_max(t_s: np.ndarray, values: np.ndarray, window_s: float) -> float:
