@@ -43,13 +43,13 @@ OFFBOARD_MAIN = 6
 def _flying_simulation(config, scenario, truth: bool):
     from pymavlink.dialects.v20 import common as mavlink
 
-    from sim_bridge.dynamics import true_hover_thrust_norm
+    from sim_bridge.flight_controller import true_hover_thrust_norm
     from sim_bridge.simulation import Simulation
 
     frames: list = []
     rows: list = []
     sim = Simulation(config, scenario, truth_sink=rows.append if truth else None, mocap_sink=frames.append)
-    bias = config.vehicle.gyro_bias_rad_s
+    bias = config.imu.gyro_bias_rad_s
     period_s = 1.0 / SETPOINT_HZ
 
     def fly(duration_s: float, thrust: float) -> None:
@@ -65,7 +65,7 @@ def _flying_simulation(config, scenario, truth: bool):
     assert sim.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0)) == mavlink.MAV_RESULT_ACCEPTED
     fly(0.6, 0.65)
     fly(0.35, 0.3)
-    return sim, fly, true_hover_thrust_norm(config.vehicle)
+    return sim, fly, true_hover_thrust_norm(config)
 
 
 def simulation_cost(seconds: float, scenario_name: str | None = None, truth: bool = False) -> dict:
@@ -180,13 +180,13 @@ def _client(base: int, count: int, mocap_port: int, odometry: bool) -> None:
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
 
-    from sim_bridge.dynamics import true_hover_thrust_norm
+    from sim_bridge.flight_controller import true_hover_thrust_norm
     from sim_bridge.params import load_config
 
     mavlink = mavutil.mavlink
     config = load_config()
-    bias = config.vehicle.gyro_bias_rad_s
-    hover = true_hover_thrust_norm(config.vehicle)
+    bias = config.imu.gyro_bias_rad_s
+    hover = true_hover_thrust_norm(config)
     conns = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{base + i}", source_system=255, source_component=190) for i in range(count)]
     mocap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     mocap.bind(("127.0.0.1", mocap_port))

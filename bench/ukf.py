@@ -1,7 +1,8 @@
 """Per-step cost of the force estimator: filterpy's stock UKF against the project's ForceEstimator.
 
-Both filters get identical inputs: a simulated 100 Hz hover flight (the simulator package's rigid
-body, sim_bridge.dynamics.Quadrotor, flown by a simple hover controller on the true state, with the
+Both filters get identical inputs: a simulated 100 Hz hover flight (the simulator package's airframe
+with its onboard flight controller, sim_bridge.flight_controller.Multicopter, flown by a simple hover
+controller on the true state, with the
 external force and torque changing every 2 s so the force states move) and noisy mocap poses
 (0.5 mm, 0.1° per axis), all precomputed so that only the filters are timed. Reports median and
 p99 of one predict+update, the speed-up, and how far apart the two filters end up over the run.
@@ -23,7 +24,8 @@ from groundstation import config, frames
 from groundstation.estimation import ForceEstimator, StockUKF
 from groundstation.loop import ControlLoop
 from groundstation.types import LandedState, Mode, Pose, VehicleStatus
-from sim_bridge.dynamics import Quadrotor, quat_wxyz_from_matrix, thrust_n_from_norm
+from sim_bridge.dynamics import Quadrotor, hover_rotor_speed_rad_s, quat_wxyz_from_matrix
+from sim_bridge.flight_controller import Multicopter, true_hover_thrust_norm
 from sim_bridge.mocap import MocapModel
 from sim_bridge.params import load_config
 
@@ -32,14 +34,6 @@ POSITION_SIGMA_M = 0.0005
 ATTITUDE_SIGMA_RAD = math.radians(0.1)
 CHANGE_EVERY_STEPS = 200  # a new external force and torque, and a new hold point
 TOLERANCE = 1e-9
-
-
-def _thrust_norm(params, thrust_n: float) -> float:
-    """The normalized command the simulator turns into thrust_n (inverse of thrust_n_from_norm)."""
-    f = thrust_n / (params.thrust_efficiency * params.max_thrust_n)
-    k = params.thrust_model_factor
-    u = f if k == 0.0 else (-(1.0 - k) + math.sqrt((1.0 - k) ** 2 + 4.0 * k * f)) / (2.0 * k)
-    return min(max(u, 0.0), 1.0)
 
 
 def _hover_command(quad: Quadrotor, hold_ned_m: np.ndarray, yaw_rad: float) -> tuple[float, np.ndarray]:
@@ -59,8 +53,10 @@ def _hover_command(quad: Quadrotor, hold_ned_m: np.ndarray, yaw_rad: float) -> t
 def flight(steps: int, seed: int = 0):
     """(first pose, [(t_s, thrust m/s², rates FRD, pose)] per step) of a simulated 100 Hz flight."""
     rng = np.random.default_rng(seed)
-    params = load_config(None).vehicle
-    quad = Quadrotor(params, position_ned_m=(0.0, 0.0, -1.0), thrust_n=params.mass_kg * frames.GRAVITY_M_S2)
+    sim = load_config(None)
+    vehicle = Multicopter(sim, position_ned_m=(0.0, 0.0, -1.0), rotor_speed_rad_s=hover_rotor_speed_rad_s(sim.vehicle))
+    quad = vehicle.quad
+    hover = true_hover_thrust_norm(sim)
 
     def pose(t_s: float) -> Pose:
         q = np.array(quat_wxyz_from_matrix(quad.r_frd_to_ned.ravel()))
@@ -75,8 +71,8 @@ def flight(steps: int, seed: int = 0):
             hold = np.array([0.0, 0.0, -1.0]) + rng.uniform(-0.5, 0.5, 3)
             quad.set_external(rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.005, 3))
         thrust, rates = _hover_command(quad, hold, yaw_rad=0.5 * t_s)
-        quad.set_command(_thrust_norm(params, thrust * params.mass_kg), rates)
-        quad.advance(1.0 / RATE_HZ)
+        vehicle.set_setpoint(hover * thrust / frames.GRAVITY_M_S2, rates)  # thrust as the hover fraction
+        vehicle.advance(1.0 / RATE_HZ)
         rows.append((t_s, thrust, rates, pose(t_s)))
     return first, rows
 
@@ -133,7 +129,8 @@ def loop_step_cost(steps: int = 2000, seed: int = 0) -> dict:
     a few newtons now and then so the admittance mode runs too."""
     cfg, sim = config.load(), load_config(None)
     rng = np.random.default_rng(seed)
-    quad, mocap, loop = Quadrotor(sim.vehicle), MocapModel(sim.mocap), ControlLoop(cfg)
+    vehicle_model, mocap, loop = Multicopter(sim), MocapModel(sim.mocap), ControlLoop(cfg)
+    quad = vehicle_model.quad
     loop.set_hover_thrust(0.0, sim.px4.MPC_THR_HOVER, "MPC_THR_HOVER")
     vehicle = VehicleStatus(connected=True, armed=True, flight_mode="OFFBOARD",
                             landed_state=LandedState.ON_GROUND)
@@ -147,13 +144,14 @@ def loop_step_cost(steps: int = 2000, seed: int = 0) -> dict:
         if timed[0]:
             tick_s.append(time.perf_counter() - start)
         armed = loop.mode not in (Mode.IDLE, Mode.LANDED)
-        quad.set_command(cmd.thrust_norm, cmd.rates_frd_rad_s if armed else None)
+        landed = quad.on_ground and cmd.thrust_norm <= sim.autopilot.landed_thrust_norm
+        vehicle_model.set_setpoint(cmd.thrust_norm, cmd.rates_frd_rad_s if armed else None, landed)
 
     def fly_until(stop, limit_s):
         last_tick = quad.t_s
         end = quad.t_s + limit_s
         while quad.t_s < end and not stop():
-            quad.step()
+            vehicle_model.step()
             t_s = quad.t_s
             if mocap.due(t_s):
                 f = mocap.capture(t_s, quad.position_ned_m, quad.r_frd_to_ned)

@@ -3,7 +3,9 @@
 Modes are PX4 custom modes, `custom_mode = (main << 16) | (sub << 24)`: OFFBOARD (main 6) passes the
 ground station's body-rate + thrust setpoints through; AUTO.LOITER (main 4, sub 3; the boot mode)
 and AUTO.LAND (main 4, sub 6) are flown by a small onboard position/attitude controller on the
-vehicle's own estimate (here the true state, as PX4's EKF would give it). Frames: world NED, body FRD.
+vehicle's own estimate (here the true state, as PX4's EKF would give it), which scales its thrust by
+a hover-thrust estimate learned in flight (PX4's mc_hover_thrust_estimator, MPC_USE_HTE = 1: from
+MPC_THR_HOVER when landed, within +-HTE_THR_RANGE of it). Frames: world NED, body FRD.
 Command results follow PX4's commander (src/modules/commander/Commander.cpp): a refused arm, disarm
 or mode switch is MAV_RESULT_TEMPORARILY_REJECTED.
 """
@@ -48,6 +50,10 @@ K_ATTITUDE_S = 6.0
 MAX_TILT_RAD = 0.35
 MAX_THRUST_NORM = 0.9
 RATE_LIMIT_RAD_S = 3.0
+# Hover thrust estimator: the thrust that would hold the weight, low-passed while in the air.
+HTE_TIME_CONSTANT_S = 1.0
+HTE_THR_RANGE = 0.2  # PX4's HTE_THR_RANGE: the estimate stays within MPC_THR_HOVER +- this
+HTE_MAX_ACCEL_M_S2 = 3.0  # a vertical acceleration beyond this is not hovering: not learned from
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -74,6 +80,8 @@ class EstimatedState:
     velocity_ned_m_s: np.ndarray
     r_frd_to_ned: np.ndarray
     on_ground: bool
+    accel_down_m_s2: float  # vertical acceleration, world NED z (down positive)
+    thrust_axis_down: float  # R[2, 2]: the share of body -z thrust that points up (cos of the tilt)
 
 
 class ActuatorCommand(NamedTuple):
@@ -110,6 +118,7 @@ class Autopilot:
         self._hold_position_ned_m: np.ndarray | None = None
         self._hold_yaw_rad = 0.0
         self._integral_z_m_s2 = 0.0
+        self.hover_thrust_estimate = float(px4.MPC_THR_HOVER)
 
     # --- status -------------------------------------------------------------------------------
     @property
@@ -130,6 +139,12 @@ class Autopilot:
         if self.main_mode == MAIN_MODE_AUTO and self.sub_mode == SUB_MODE_AUTO_LAND:
             return mavlink.MAV_LANDED_STATE_LANDING
         return mavlink.MAV_LANDED_STATE_IN_AIR
+
+    @property
+    def maybe_landed(self) -> bool:
+        """Landed, or on the way to it (on the floor with no thrust): PX4's rate controller freezes
+        its integrator then (MulticopterRateControl: `_maybe_landed || _landed`)."""
+        return self.landed or self._maybe_landed_since_s is not None
 
     def streaming(self, t_s: float) -> bool:
         """True when setpoints have come faster than 2 Hz for at least STREAM_MIN_AGE_S."""
@@ -218,8 +233,22 @@ class Autopilot:
             cmd = self._loiter(est, dt_s)
         self._thrust_cmd_norm = cmd.thrust_norm
         self._detect_landing(t_s, est)
+        self._estimate_hover_thrust(est, dt_s)
         self._auto_disarm(t_s)
         return MOTORS_OFF if not self.armed else cmd
+
+    def _estimate_hover_thrust(self, est: EstimatedState, dt_s: float) -> None:
+        """In the air, the thrust that would hover is thrust x cos(tilt) x g / (g - a_down)."""
+        believed = self.px4["MPC_THR_HOVER"]
+        if not self.armed or self.landed:
+            self.hover_thrust_estimate = believed
+            return
+        a_down = est.accel_down_m_s2
+        if abs(a_down) > HTE_MAX_ACCEL_M_S2 or est.on_ground:
+            return
+        hover = self._thrust_cmd_norm * est.thrust_axis_down * GRAVITY_M_S2 / (GRAVITY_M_S2 - a_down)
+        hover = min(max(hover, believed - HTE_THR_RANGE), believed + HTE_THR_RANGE)
+        self.hover_thrust_estimate += dt_s / (HTE_TIME_CONSTANT_S + dt_s) * (hover - self.hover_thrust_estimate)
 
     def _check_offboard_loss(self, t_s: float) -> None:
         if not (self.armed and self.main_mode == MAIN_MODE_OFFBOARD):
@@ -298,9 +327,9 @@ class Autopilot:
             thrust_vec[:2] *= max_horizontal / horizontal
         body_z_des = -thrust_vec / np.linalg.norm(thrust_vec)
 
-        # Collective along the current body -z, scaled by the hover thrust the autopilot believes.
+        # Collective along the current body -z, scaled by the hover thrust estimated in flight.
         specific_thrust = float(thrust_vec @ -est.r_frd_to_ned[:, 2])
-        thrust_norm = self.px4["MPC_THR_HOVER"] * max(specific_thrust, 0.0) / GRAVITY_M_S2
+        thrust_norm = self.hover_thrust_estimate * max(specific_thrust, 0.0) / GRAVITY_M_S2
         thrust_norm = min(max(thrust_norm, self.params.idle_thrust_norm), MAX_THRUST_NORM)
 
         heading = np.array([math.cos(self._hold_yaw_rad), math.sin(self._hold_yaw_rad), 0.0])

@@ -1,6 +1,7 @@
 """`sim-vehicle`: run the simulated PX4 quadrotor (or, with --count, several) until SIGINT/SIGTERM
 (or --duration).
 
+The vehicle is an airframe profile (`--airframe NAME|FILE`, `--list-airframes`; sim_bridge.airframes).
 Prints one line `sim-vehicle ready: ...` on stdout once its sockets are open (with --json-stats, then
 one JSON object a second per vehicle: its MAVLink socket, autopilot state and counters). A bad
 configuration, scenario, option or signing key prints one line `sim-vehicle: error: ...` on stderr
@@ -15,7 +16,10 @@ import contextlib
 import json
 import signal
 import sys
+from pathlib import Path
 
+from sim_bridge import airframes
+from sim_bridge.airframes import DEFAULT_AIRFRAME
 from sim_bridge.params import SimConfig, SimConfigError, load_config, override
 from sim_bridge.scenario import Scenario, ScenarioError
 from sim_bridge.signing import read_key
@@ -32,7 +36,14 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sim-vehicle", description="Simulated PX4 quadrotor speaking MAVLink 2 over UDP.")
     parser.add_argument("--mavlink", metavar="URL", help="pymavlink URL (default from config: udpout:127.0.0.1:14540)")
-    parser.add_argument("--config", metavar="FILE", help="toml file overriding keys of config/sim_vehicle.toml")
+    parser.add_argument(
+        "--config", metavar="FILE", help="toml file overriding keys of config/sim_vehicle.toml and of the airframe"
+    )
+    parser.add_argument(
+        "--airframe", metavar="NAME|FILE",
+        help=f"airframe profile (config/airframes/NAME.toml, or a .toml file); default from config: {DEFAULT_AIRFRAME}",
+    )  # fmt: skip
+    parser.add_argument("--list-airframes", action="store_true", help="print the airframe profiles, one per line, and exit")
     parser.add_argument("--scenario", metavar="NAME|FILE", help="pushes to apply (config/scenarios/NAME.toml); default none")
     parser.add_argument("--mocap", metavar="HOST:PORT", help="where the mocap datagrams go (default from config)")
     parser.add_argument("--truth-log", metavar="FILE", help="write the ground-truth CSV here")
@@ -63,7 +74,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _configure(args: argparse.Namespace) -> tuple[SimConfig, Scenario | None]:
-    config = load_config(args.config)
+    config = load_config(args.config, airframe=args.airframe)
     if args.mavlink is not None:
         config = override(config, "mavlink", "url", args.mavlink)
     if args.mocap is not None:
@@ -131,6 +142,7 @@ async def _run(
 
 def _ready_line(fleet, config: SimConfig, scenario: Scenario | None, signed: bool) -> str:
     scenario_text = scenario.name if scenario else "none"
+    airframe = Path(config.vehicle.airframe).stem  # a profile's name, or its file's
     extra = ""
     hand_ports = [v.hand_address for v in fleet.vehicles if v.hand_address is not None]
     for server in fleet.pose_servers:
@@ -144,7 +156,8 @@ def _ready_line(fleet, config: SimConfig, scenario: Scenario | None, signed: boo
             extra = f" hand=udp://{hand_ports[0][0]}:{hand_ports[0][1]}" + extra
         return (
             f"sim-vehicle ready: mavlink={config.mavlink.url} sysid={vehicle.sysid} "
-            f"mocap=udp://{config.mocap.address} body={config.mocap.body_name} scenario={scenario_text}{extra}"
+            f"mocap=udp://{config.mocap.address} body={config.mocap.body_name} airframe={airframe} "
+            f"scenario={scenario_text}{extra}"
         )
     first, last = fleet.vehicles[0], fleet.vehicles[-1]
     if hand_ports:
@@ -159,7 +172,8 @@ def _ready_line(fleet, config: SimConfig, scenario: Scenario | None, signed: boo
     return (
         f"sim-vehicle ready: count={fleet.count} first={fleet.first} fleet={fleet.fleet_size} "
         f"sysids={first.sysid}-{last.sysid} mavlink={first.config.mavlink.url}(+k-{fleet.first}) "
-        f"mocap=udp://{config.mocap.address} bodies={first.body_name}..{last.body_name} scenario={scenario_text}{extra}"
+        f"mocap=udp://{config.mocap.address} bodies={first.body_name}..{last.body_name} airframe={airframe} "
+        f"scenario={scenario_text}{extra}"
     )
 
 
@@ -196,6 +210,9 @@ def _pose_servers(config: SimConfig, body_names: list[str], qualisys: str | None
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.list_airframes:
+        print("\n".join(airframes.names()))
+        return 0
     if args.duration is not None and args.duration <= 0:
         print(f"sim-vehicle: error: --duration must be > 0, got {args.duration}", file=sys.stderr)
         return EXIT_CONFIG_ERROR

@@ -1,19 +1,27 @@
-"""Quadrotor rigid body of the paper (eqs. 1-7) in full 3D; pure and clock-injected, no I/O.
+"""Quadrotor rigid body at rotor level (after rotorpy's Multirotor and Gazebo's motor model); pure and
+clock-injected, no I/O.
 
 Frames: position and velocity in world NED (m, m/s; z > 0 would be below the floor), attitude as the
 rotation matrix R from body FRD to world NED (v_ned = R v_frd), body rates and torques in FRD.
+Rotors are numbered in PX4's motor order, at (x_i, y_i) in the body's x-y plane through the centre
+of mass, spinning with direction d_i = +1 (CCW seen from above) or -1.
 
-    m v' = m g e3 + R (0, 0, -F) + f_ext - drag v          (eq. 1 with an external force)
-    R'   = R [w]x                                          (eq. 2)
-    I w' = tau + tau_ext - w x I w                         (eq. 5 in 3D)
-    F', tau' = (cmd - state) / T1                          (eq. 6: motor lag)
-    tau_cmd  = I (w_cmd - (w + gyro_bias)) / T2            (eq. 7: onboard rate loop, biased gyro)
+    w_ss,i = w_idle + (w_max - w_idle) s_i          ESC signal s_i in [0, 1] when armed; 0 disarmed
+    w_i'   = (w_ss,i - w_i) / T                     T = spin-up or spin-down time constant
+    T_i    = eta F_max (w_i / w_max)^2              thrust along body -z, so thrust vs signal is not linear
+    tau    = sum_i (-y_i T_i, x_i T_i, d_i KM T_i)  + the rotor drag's yaw moment
+    H_i    = -c_r w_i v_i,plane                     rotor drag, v_i = R^T v + w x r_i in the rotor plane
+    D      = -c_b |v| v (per body axis)             frame drag
+    m v'   = m g e3 + R ((0, 0, -sum T_i) + sum H_i + D) + f_ext
+    R'     = R [w]x,      I w' = tau + tau_ext - w x I w
 
-Fixed-step integration at `physics_rate_hz`: semi-implicit Euler for translation and body rates, the
-exact exponential for the attitude and the exact discretisation of the first-order lags. The floor
-(z = 0) is a contact: the body rests on it until thrust lifts it, never falls through; while resting
-its horizontal velocity and body rates are zero and its attitude level (yaw kept). The floor's force
-is reported apart (`ground_force_ned_n`): it is not part of the scenario's external force.
+Rotor drag (the H-force and blade flapping) is linear in rotor speed times in-plane airspeed, as in
+rotorpy (k_d) and Gazebo's motor model (rotorDragCoefficient); there is no wind (the air is at rest).
+Fixed-step integration at `physics_rate_hz`: the rotor lags exactly discretised, semi-implicit Euler
+for translation and body rates, the exact exponential for the attitude. The floor (z = 0) is a
+contact: the body rests on it until thrust lifts it, never falls through; while resting its
+horizontal velocity and body rates are zero and its attitude level (yaw kept). The floor's force
+(`ground_force_ned_n`) and the drag (`drag_force_ned_n`) are reported apart from the external force.
 """
 
 from __future__ import annotations
@@ -32,21 +40,21 @@ GRAVITY_M_S2 = 9.80665
 _REORTHONORMALISE_EVERY_STEPS = 1000
 
 
-def thrust_n_from_norm(params: VehicleParams, thrust_norm: float) -> float:
-    """True collective thrust (N) for a normalized command u in [0, 1] (PX4 THR_MDL_FAC model)."""
-    u = min(max(thrust_norm, 0.0), 1.0)
-    k = params.thrust_model_factor
-    return params.thrust_efficiency * params.max_thrust_n * ((1.0 - k) * u + k * u * u)
+def thrust_coefficient_n_s2(params: VehicleParams) -> float:
+    """True thrust per rotor per (rad/s)^2: efficiency x max thrust / max speed^2."""
+    return params.thrust_efficiency * params.rotor_max_thrust_n / params.rotor_max_speed_rad_s**2
 
 
-def true_hover_thrust_norm(params: VehicleParams) -> float:
-    """The normalized command that truly hovers (differs from MPC_THR_HOVER through the efficiency)."""
-    f_n = params.mass_kg * GRAVITY_M_S2 / (params.thrust_efficiency * params.max_thrust_n)
-    k = params.thrust_model_factor
-    if k == 0.0:
-        return f_n
-    # Solve k u^2 + (1 - k) u - f_n = 0 for the positive root.
-    return (-(1.0 - k) + math.sqrt((1.0 - k) ** 2 + 4.0 * k * f_n)) / (2.0 * k)
+def hover_rotor_speed_rad_s(params: VehicleParams) -> float:
+    """The rotor speed at which four equal thrusts carry the weight (the profiles' rotors are placed
+    so that equal thrusts make no torque)."""
+    return math.sqrt(params.mass_kg * GRAVITY_M_S2 / (4.0 * thrust_coefficient_n_s2(params)))
+
+
+def hover_signal(params: VehicleParams) -> float:
+    """The ESC signal (the same on all four) that truly hovers."""
+    idle = params.rotor_idle_speed_rad_s
+    return (hover_rotor_speed_rad_s(params) - idle) / (params.rotor_max_speed_rad_s - idle)
 
 
 def _rotate(r: list[float], wx: float, wy: float, wz: float, dt_s: float) -> list[float]:
@@ -104,9 +112,10 @@ def quat_wxyz_from_matrix(r: Sequence[float]) -> tuple[float, float, float, floa
 class Quadrotor:
     """The simulated vehicle's true state and physics (world NED, body FRD, SI units).
 
-    The step works on plain floats (numpy costs ~1 us per operation on 3-vectors, which would
-    dominate a 1 kHz loop) with the parameters cached as floats; the properties hand out numpy
-    copies. The commanded thrust (N) is computed when the command changes, not every step.
+    Input: the four ESC signals (`set_motor_commands`, PX4's motor order) and an external force and
+    torque. The step works on plain floats (numpy costs ~1 us per operation on 3-vectors, which
+    would dominate a 1 kHz loop) with the parameters cached as floats; the properties hand out
+    numpy copies. The rotors' steady speeds are computed when the signals change, not every step.
     """
 
     def __init__(
@@ -114,17 +123,26 @@ class Quadrotor:
         params: VehicleParams,
         position_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
         yaw_rad: float = 0.0,
-        thrust_n: float = 0.0,
+        rotor_speed_rad_s: float = 0.0,
     ) -> None:
         self.params = params
-        self.dt_s = 1.0 / params.physics_rate_hz
-        self._lag_gain = 1.0 - math.exp(-self.dt_s / params.motor_time_constant_s)
-        self._inertia = tuple(float(v) for v in params.inertia_kg_m2)
-        self._gyro_bias = tuple(float(v) for v in params.gyro_bias_rad_s)
-        self._rate_t2_s = float(params.rate_time_constant_s)
-        self._mass_kg = float(params.mass_kg)
-        self._drag = float(params.drag_coefficient_n_per_m_s)
-        self._thrust_target_n = thrust_n_from_norm(params, 0.0)
+        self.dt_s = h = 1.0 / params.physics_rate_hz
+        self._c_thrust = ct = thrust_coefficient_n_s2(params)
+        self._idle = float(params.rotor_idle_speed_rad_s)
+        self._span = float(params.rotor_max_speed_rad_s) - self._idle
+        x = [float(v) for v in params.rotor_x_frd_m]
+        y = [float(v) for v in params.rotor_y_frd_m]
+        km = [float(d) * params.rotor_moment_ratio_m for d in params.rotor_direction]
+        # Every constant of the step in one tuple, unpacked once a step (cheaper than ~30 attribute
+        # loads): the rotor lags' gains, ct and ct-weighted roll/pitch/yaw arms (torque = arm x w^2),
+        # the rotor positions and |r|^2, drag coefficients, inertia, mass.
+        self._constants = (
+            h, 1.0 - math.exp(-h / params.motor_time_constant_up_s), 1.0 - math.exp(-h / params.motor_time_constant_down_s), ct,
+            *(-ct * v for v in y), *(ct * v for v in x), *(ct * v for v in km),
+            *x, *y, *(a * a + b * b for a, b in zip(x, y)),
+            float(params.rotor_drag_n_per_rad_s_m_s), *(float(v) for v in params.body_drag_n_per_m2_s2),
+            *(float(v) for v in params.inertia_kg_m2), float(params.mass_kg),
+        )  # fmt: skip
         self.t_s = 0.0
         self.steps = 0
         self._p = _vec(position_ned_m)
@@ -132,36 +150,41 @@ class Quadrotor:
         self._a = [0.0, 0.0, 0.0]
         self._r = [float(v) for v in Rotation.from_euler("z", yaw_rad).as_matrix().ravel()]
         self._w = [0.0, 0.0, 0.0]
-        self.thrust_n = float(thrust_n)
+        self._rotor = [float(rotor_speed_rad_s)] * 4
+        self.rotor_angle_rad = 0.0  # the rotors' mean angle, for the IMU's once-per-revolution vibration
+        self._rotor_target = [0.0, 0.0, 0.0, 0.0]
+        self._signals: tuple[float, float, float, float] | None = None
         self._tau = [0.0, 0.0, 0.0]
+        self._f_drag = [0.0, 0.0, 0.0]
         self._f_ground = [0.0, 0.0, 0.0]
         self.on_ground = self._p[2] >= 0.0
         if self.on_ground:
             self._p[2] = 0.0
-        self._thrust_norm_cmd = 0.0
-        self._rate_cmd: list[float] | None = None
         self._f_ext = [0.0, 0.0, 0.0]
         self._tau_ext = [0.0, 0.0, 0.0]
         self._time_left_s = 0.0
 
     # --- inputs -------------------------------------------------------------------------------
-    def set_command(self, thrust_norm: float, rate_cmd_frd_rad_s: Sequence[float] | None) -> None:
-        """Normalized collective thrust u in [0, 1] and commanded body rates (FRD, rad/s).
-
-        `rate_cmd_frd_rad_s=None` means the rate loop is off (disarmed): no torque is commanded.
-        """
-        self.thrust_norm_cmd = min(max(float(thrust_norm), 0.0), 1.0)
-        self._rate_cmd = None if rate_cmd_frd_rad_s is None else _vec(rate_cmd_frd_rad_s)
+    def set_motor_commands(self, signals: Sequence[float] | None) -> None:
+        """The four ESC signals in [0, 1] (PX4's motor order, clipped), or None: disarmed, the ESCs
+        stop the motors (armed with signal 0 they spin at the idle speed)."""
+        if signals is None:
+            self._signals = None
+            self._rotor_target = [0.0, 0.0, 0.0, 0.0]
+            return
+        s0, s1, s2, s3 = signals
+        s0 = 0.0 if s0 < 0.0 else (1.0 if s0 > 1.0 else s0)
+        s1 = 0.0 if s1 < 0.0 else (1.0 if s1 > 1.0 else s1)
+        s2 = 0.0 if s2 < 0.0 else (1.0 if s2 > 1.0 else s2)
+        s3 = 0.0 if s3 < 0.0 else (1.0 if s3 > 1.0 else s3)
+        self._signals = (s0, s1, s2, s3)
+        idle, span = self._idle, self._span
+        self._rotor_target = [idle + span * s0, idle + span * s1, idle + span * s2, idle + span * s3]
 
     @property
-    def thrust_norm_cmd(self) -> float:
-        """The normalized collective thrust command reaching the motors, 0..1."""
-        return self._thrust_norm_cmd
-
-    @thrust_norm_cmd.setter
-    def thrust_norm_cmd(self, value: float) -> None:
-        self._thrust_norm_cmd = value
-        self._thrust_target_n = thrust_n_from_norm(self.params, value)
+    def motor_commands(self) -> tuple[float, float, float, float] | None:
+        """The ESC signals in force (None: disarmed)."""
+        return self._signals
 
     def set_external(self, force_ned_n: Sequence[float], torque_frd_nm: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         """External force (world NED, N) and torque (body FRD, N m), held until changed."""
@@ -194,13 +217,39 @@ class Quadrotor:
 
     @property
     def rate_frd_rad_s(self) -> np.ndarray:
-        """True body rates (FRD); the onboard gyro reads these plus gyro_bias_rad_s."""
+        """True body rates (FRD); the IMU's gyro reads these with bias and noise (sim_bridge.sensors)."""
         return np.array(self._w)
 
     @property
+    def rotor_speed_rad_s(self) -> np.ndarray:
+        """The four rotor speeds (rad/s, PX4's motor order)."""
+        return np.array(self._rotor)
+
+    @property
+    def mean_rotor_speed_rad_s(self) -> float:
+        w0, w1, w2, w3 = self._rotor
+        return 0.25 * (w0 + w1 + w2 + w3)
+
+    @property
+    def rotor_thrust_n(self) -> np.ndarray:
+        """The four rotor thrusts (N, along body -z)."""
+        return self._c_thrust * np.array(self._rotor) ** 2
+
+    @property
+    def thrust_n(self) -> float:
+        """Collective thrust (N, along body -z)."""
+        return float(self.rotor_thrust_n.sum())
+
+    @property
     def torque_frd_nm(self) -> np.ndarray:
-        """Motor torque state (body FRD), after the T1 lag."""
+        """The rotors' torque on the body of the last step (body FRD): thrust moments, rotor yaw
+        moments and the rotor drag's yaw moment."""
         return np.array(self._tau)
+
+    @property
+    def drag_force_ned_n(self) -> np.ndarray:
+        """Rotor drag + frame drag of the last step (world NED); zero at rest."""
+        return np.array(self._f_drag)
 
     @property
     def ground_force_ned_n(self) -> np.ndarray:
@@ -209,10 +258,19 @@ class Quadrotor:
 
     @property
     def specific_force_frd_m_s2(self) -> np.ndarray:
-        """What an ideal accelerometer would read (body FRD): R^T (a - g e3)."""
-        a = self.accel_ned_m_s2
-        a[2] -= GRAVITY_M_S2
-        return self.r_frd_to_ned.T @ a
+        """What an ideal accelerometer reads (body FRD): R^T (a - g e3)."""
+        return np.array(self.specific_force_floats())
+
+    def specific_force_floats(self) -> tuple[float, float, float]:
+        """`specific_force_frd_m_s2` as three floats (for the IMU, without numpy)."""
+        ax, ay, az = self._a
+        az -= GRAVITY_M_S2
+        r = self._r
+        return (
+            r[0] * ax + r[3] * ay + r[6] * az,
+            r[1] * ax + r[4] * ay + r[7] * az,
+            r[2] * ax + r[5] * ay + r[8] * az,
+        )
 
     # --- integration --------------------------------------------------------------------------
     def advance(self, dt_s: float) -> int:
@@ -226,27 +284,48 @@ class Quadrotor:
 
     def step(self) -> None:
         """One fixed step of dt_s."""
-        h = self.dt_s
-        ixx, iyy, izz = self._inertia
+        (h, up, down, c, roll0, roll1, roll2, roll3, pitch0, pitch1, pitch2, pitch3, yaw0, yaw1, yaw2, yaw3,
+         x0, x1, x2, x3, y0, y1, y2, y3, rr0, rr1, rr2, rr3, crd, cdx, cdy, cdz, ixx, iyy, izz, m) = self._constants  # fmt: skip
         wx, wy, wz = self._w
-        lag = self._lag_gain
 
-        # Actuators: commanded thrust and rate-loop torque (biased gyro), each through the lag T1.
-        thrust_n = self.thrust_n
-        thrust_n += lag * (self._thrust_target_n - thrust_n)
-        self.thrust_n = thrust_n
-        tau0, tau1, tau2 = self._tau
-        rate_cmd = self._rate_cmd
-        if rate_cmd is None:
-            tau0, tau1, tau2 = tau0 * (1.0 - lag), tau1 * (1.0 - lag), tau2 * (1.0 - lag)
-        else:
-            bx, by, bz = self._gyro_bias
-            cx, cy, cz = rate_cmd
-            t2 = self._rate_t2_s
-            tau0 = tau0 + lag * (ixx * (cx - wx - bx) / t2 - tau0)
-            tau1 = tau1 + lag * (iyy * (cy - wy - by) / t2 - tau1)
-            tau2 = tau2 + lag * (izz * (cz - wz - bz) / t2 - tau2)
+        # Rotors: each speed lags its ESC's steady speed, faster spinning up than down.
+        w0, w1, w2, w3 = self._rotor
+        t0, t1, t2, t3 = self._rotor_target
+        w0 += (up if t0 > w0 else down) * (t0 - w0)
+        w1 += (up if t1 > w1 else down) * (t1 - w1)
+        w2 += (up if t2 > w2 else down) * (t2 - w2)
+        w3 += (up if t3 > w3 else down) * (t3 - w3)
+        self._rotor = [w0, w1, w2, w3]
+        q0, q1, q2, q3 = w0 * w0, w1 * w1, w2 * w2, w3 * w3
+        thrust_n = c * (q0 + q1 + q2 + q3)
+        tau0 = roll0 * q0 + roll1 * q1 + roll2 * q2 + roll3 * q3
+        tau1 = pitch0 * q0 + pitch1 * q1 + pitch2 * q2 + pitch3 * q3
+        tau2 = yaw0 * q0 + yaw1 * q1 + yaw2 * q2 + yaw3 * q3
+
+        # Aerodynamics in the body frame (air at rest): rotor drag in each rotor's plane, where the
+        # yaw rate adds w x r to the body's airspeed, and frame drag.
+        r = self._r
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+        vx, vy, vz = self._v
+        bx = r00 * vx + r10 * vy + r20 * vz
+        by = r01 * vx + r11 * vy + r21 * vz
+        bz = r02 * vx + r12 * vy + r22 * vz
+        sum_w = w0 + w1 + w2 + w3
+        self.rotor_angle_rad += 0.25 * sum_w * h
+        sum_wx = w0 * x0 + w1 * x1 + w2 * x2 + w3 * x3
+        sum_wy = w0 * y0 + w1 * y1 + w2 * y2 + w3 * y3
+        hx = -crd * (sum_w * bx - wz * sum_wy)
+        hy = -crd * (sum_w * by + wz * sum_wx)
+        tau2 -= crd * (by * sum_wx - bx * sum_wy + wz * (w0 * rr0 + w1 * rr1 + w2 * rr2 + w3 * rr3))
         self._tau = [tau0, tau1, tau2]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        fbx = hx - cdx * speed * bx
+        fby = hy - cdy * speed * by
+        fbz = -cdz * speed * bz
+        dx = r00 * fbx + r01 * fby + r02 * fbz
+        dy = r10 * fbx + r11 * fby + r12 * fbz
+        dz = r20 * fbx + r21 * fby + r22 * fbz
+        self._f_drag = [dx, dy, dz]
 
         # Rotation: Euler's equation with the gyroscopic term w x I w.
         ex, ey, ez = self._tau_ext
@@ -255,17 +334,14 @@ class Quadrotor:
         wz_new = wz + h * (tau2 + ez - (wx * iyy * wy - wy * ixx * wx)) / izz
 
         # Attitude first, so the thrust direction and the reported acceleration share one R.
-        r_new = _rotate(self._r, wx_new, wy_new, wz_new, h)
+        r_new = _rotate(r, wx_new, wy_new, wz_new, h)
 
-        # Translation: gravity, thrust along body -z, external force, linear drag.
-        m = self._mass_kg
-        drag = self._drag
+        # Translation: gravity, thrust along body -z, drag, external force.
         f = thrust_n
-        vx, vy, vz = self._v
         fx, fy, fz = self._f_ext
-        ax = (-f * r_new[2] + fx - drag * vx) / m
-        ay = (-f * r_new[5] + fy - drag * vy) / m
-        az = (-f * r_new[8] + fz - drag * vz) / m + GRAVITY_M_S2
+        ax = (-f * r_new[2] + fx + dx) / m
+        ay = (-f * r_new[5] + fy + dy) / m
+        az = (-f * r_new[8] + fz + dz) / m + GRAVITY_M_S2
         vz_new = vz + h * az
         px, py, pz = self._p
         pz_new = pz + h * vz_new

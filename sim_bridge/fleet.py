@@ -6,7 +6,8 @@ e.g. 4 processes x 16 with first = 1, 17, 33, 49 and T = 64) gets, from the one 
 - sysid = configured sysid + (k - 1); MAVLink URL = the configured URL with its port + (k - 1);
 - mocap body name = the configured one when T == 1, else its trailing digits replaced by k
   ("quad1" -> "quad1", "quad2", ...; a name without trailing digits gets k appended); all bodies go
-  to the one configured mocap address (one stream, as a real system's); noise seed + (k - 1);
+  to the one configured mocap address (one stream, as a real system's); mocap and IMU noise seeds
+  + (k - 1); every vehicle flies the one airframe;
 - hand port = port + (k - 1) (0 stays 0: a free port each); truth log FILE when T == 1, else
   FILE's stem + "_k" + its suffix;
 - spawn position on a square grid of ceil(sqrt(T)) columns, `[fleet] spacing_m` apart, centred on
@@ -83,7 +84,7 @@ def parse_vehicle_list(text: str) -> list[int]:
 
 
 def vehicle_config(config: SimConfig, k: int, fleet_size: int) -> SimConfig:
-    """The configuration of vehicle k: sysid, MAVLink port, body name and noise seed shifted by k - 1."""
+    """The configuration of vehicle k: sysid, MAVLink port, body name and noise seeds shifted by k - 1."""
     offset = k - 1
     if offset == 0 and fleet_size == 1:
         return config
@@ -93,6 +94,7 @@ def vehicle_config(config: SimConfig, k: int, fleet_size: int) -> SimConfig:
     c = override(config, "mavlink", "sysid", sysid)
     c = override(c, "mavlink", "url", shifted_address("[mavlink] url", config.mavlink.url, offset))
     c = override(c, "mocap", "body_name", body_name(config.mocap.body_name, k, fleet_size))
+    c = override(c, "imu", "seed", config.imu.seed + offset)
     return override(c, "mocap", "seed", config.mocap.seed + offset)
 
 

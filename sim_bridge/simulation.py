@@ -1,14 +1,21 @@
-"""The whole simulated vehicle without I/O: rigid body + onboard autopilot + scenario + a hand.
+"""The whole simulated vehicle without I/O: airframe + firmware + autopilot + scenario + hand + mocap.
 
 Pure and clock-injected: `t_s` is simulation time in seconds since start, advanced in the rigid
-body's fixed steps. The autopilot runs every `1 / AUTOPILOT_RATE_HZ`; the ground-truth sink gets a
-row every 10 ms and the mocap sink a frame at the mocap rate. `vehicle.py` drives this in real time;
-a lockstep test harness can drive it directly. Frames: world NED, body FRD.
+body's fixed steps.
+
+- `Simulation`: the standalone vehicle. The autopilot (sim_bridge.autopilot: commander, OFFBOARD,
+  AUTO.LAND/LOITER, land detector) runs every `1 / AUTOPILOT_RATE_HZ` and hands its thrust + body
+  rate setpoint to the onboard flight controller (sim_bridge.flight_controller: PX4's rate loop,
+  allocation and thrust model at IMU_GYRO_RATEMAX), which drives the ESCs.
+
+`vehicle.py` drives `Simulation` in real time; a lockstep harness can drive it directly. The
+ground-truth sink gets a row every 10 ms, the mocap sink a frame at the mocap rate. Frames: world
+NED, body FRD.
 
 The step runs at the physics rate for every simulated vehicle, so it avoids numpy and scipy on its
 path: the external force is handed to the rigid body only when it changes, the scenario's pushes
 are evaluated on plain floats, the autopilot gets a lazy view of the state (numpy arrays only if its
-AUTO controller reads them) and the motors a new command only when the autopilot's changed.
+AUTO controller reads them) and the flight controller a new setpoint only when the autopilot's changed.
 """
 
 from __future__ import annotations
@@ -19,9 +26,11 @@ import numpy as np
 
 from sim_bridge.autopilot import AUTOPILOT_RATE_HZ, Autopilot
 from sim_bridge.dynamics import Quadrotor, quat_wxyz_from_matrix
+from sim_bridge.flight_controller import FIRMWARE_PARAMS, Multicopter
 from sim_bridge.mocap import MocapFrame, MocapModel
 from sim_bridge.params import SimConfig
 from sim_bridge.scenario import Scenario, ScenarioClock
+from sim_bridge.sensors import Imu
 
 TRUTH_PERIOD_S = 0.01
 # Columns of a truth row as the simulation makes it; the CSV log puts t_mono_s in front.
@@ -34,8 +43,12 @@ TRUTH_COLUMNS = (
     "p_rad_s", "q_rad_s", "r_rad_s",
     "fx_n", "fy_n", "fz_n",
     "tx_nm", "ty_nm", "tz_nm",
+    "drag_fx_n", "drag_fy_n", "drag_fz_n",
+    "esc0", "esc1", "esc2", "esc3",
+    "rotor0_rad_s", "rotor1_rad_s", "rotor2_rad_s", "rotor3_rad_s",
     "thrust_norm_cmd", "armed", "custom_mode", "landed_state",
 )  # fmt: skip
+_MOTORS_OFF = (0.0, 0.0, 0.0, 0.0)
 
 TruthSink = Callable[[tuple[float, ...]], None]
 MocapSink = Callable[[MocapFrame], None]
@@ -65,9 +78,18 @@ class _StateView:
     def on_ground(self) -> bool:
         return self._quad.on_ground
 
+    @property
+    def accel_down_m_s2(self) -> float:
+        return self._quad._a[2]
 
-class Simulation:
-    """Advance with `advance_to(t_s)` or `step()`; feed it setpoints and commands in between.
+    @property
+    def thrust_axis_down(self) -> float:
+        return self._quad._r[8]
+
+
+class _World:
+    """The vehicle's world without its flight control: the rigid body and IMU, the scenario and
+    hand, mocap, truth.
 
     `spawn_ned_m`: where the vehicle starts (on the floor: z is clamped to 0 by the floor).
     `scenario_delay_s`: the scenario runs this much later than its time reference (a fleet's stagger).
@@ -76,17 +98,18 @@ class Simulation:
     def __init__(
         self,
         config: SimConfig,
-        scenario: Scenario | None = None,
-        truth_sink: TruthSink | None = None,
-        mocap_sink: MocapSink | None = None,
-        *,
-        spawn_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
-        scenario_delay_s: float = 0.0,
+        quad: Quadrotor,
+        imu: Imu,
+        scenario: Scenario | None,
+        truth_sink: TruthSink | None,
+        mocap_sink: MocapSink | None,
+        spawn_ned_m: Sequence[float],
+        scenario_delay_s: float,
     ) -> None:
         self.config = config
-        self.quad = Quadrotor(config.vehicle, position_ned_m=spawn_ned_m)
+        self.quad = quad
+        self.imu = imu
         self.spawn_ned_m = (float(spawn_ned_m[0]), float(spawn_ned_m[1]), float(spawn_ned_m[2]))
-        self.autopilot = Autopilot(config.px4, config.autopilot)
         self.mocap = MocapModel(config.mocap)
         self.scenario = scenario
         self.scenario_clock = ScenarioClock(scenario.time_reference if scenario else "takeoff")
@@ -100,10 +123,7 @@ class Simulation:
         self._pushes = tuple((p.start_s, p.end_s, p.ramp_s, *p.force_n, *p.torque_nm) for p in scenario.pushes) if scenario else ()
         self._pushes_from_s = min((p[0] for p in self._pushes), default=0.0)  # no push outside this window
         self._pushes_to_s = max((p[1] for p in self._pushes), default=0.0)
-        self._autopilot_every_steps = max(1, round(config.vehicle.physics_rate_hz / AUTOPILOT_RATE_HZ))
         self._next_truth_s = TRUTH_PERIOD_S
-        self._state = _StateView(self.quad)
-        self._last_cmd = None
 
     @property
     def t_s(self) -> float:
@@ -138,12 +158,6 @@ class Simulation:
         fx, fy, fz = (float(v) for v in force_ned_n)
         self._manual = (fx, fy, fz)
 
-    def on_setpoint(self, thrust_norm: float | None, rate_cmd_frd_rad_s: Sequence[float]) -> None:
-        self.autopilot.on_setpoint(self.t_s, thrust_norm, rate_cmd_frd_rad_s)
-
-    def command(self, command_id: int, params: Sequence[float]) -> int | None:
-        return self.autopilot.command(self.t_s, command_id, params)
-
     def advance_to(self, t_s: float) -> int:
         """Run fixed steps until simulation time reaches t_s (to within half a step); return the count."""
         n = int((t_s - self.quad.t_s) / self.quad.dt_s + 0.5)
@@ -151,6 +165,9 @@ class Simulation:
         for _ in range(n):
             step()
         return max(n, 0)
+
+    def step(self) -> None:
+        raise NotImplementedError
 
     def _scenario_force(self, t_s: float | None) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """Scenario.force_at on floats, the same arithmetic (0 + sum of weight x force of active pushes)."""
@@ -169,17 +186,12 @@ class Simulation:
                     tz += w * qz
         return (fx, fy, fz), (tx, ty, tz)
 
-    def step(self) -> None:
+    def _apply_external(self, armed: bool) -> None:
+        """The scenario's and the hand's force and torque on the rigid body for the coming step."""
         quad = self.quad
-        t_s = quad.t_s
-        if quad.steps % self._autopilot_every_steps == 0:
-            cmd = self.autopilot.update(t_s, self._state)
-            if cmd is not self._last_cmd:  # commands are immutable: the same one needs no update
-                self._last_cmd = cmd
-                quad.set_command(cmd.thrust_norm, cmd.rate_cmd_frd_rad_s)
         clock = self.scenario_clock
         if clock.origin_s is None:  # before the time reference (take-off): watch for it
-            clock.update(t_s, self.autopilot.armed, -quad._p[2])
+            clock.update(quad.t_s, armed, -quad._p[2])
         if self._pushes:
             force, torque = self._scenario_force(self.scenario_t_s)
             manual = self._manual
@@ -191,7 +203,10 @@ class Simulation:
                 quad._f_ext = list(force)
                 quad._tau_ext = list(torque)
             self._force, self._torque = force, torque
-        quad.step()
+
+    def _after_step(self) -> None:
+        """The truth row and the mocap frame due after a step."""
+        quad = self.quad
         t_s = quad.t_s
         if self.truth_sink is not None and t_s + 1e-9 >= self._next_truth_s:
             self._next_truth_s += TRUTH_PERIOD_S
@@ -200,9 +215,13 @@ class Simulation:
         if t_s + 1e-9 >= mocap._next_capture_s and self.mocap_sink is not None:  # mocap.due(t_s)
             self.mocap_sink(mocap.capture_floats(t_s, quad._p, quad._r))
 
+    def _status(self) -> tuple[float, int, int, int]:
+        """(thrust_norm_cmd, armed, custom_mode, landed_state) for the truth row."""
+        raise NotImplementedError
+
     def truth_row(self) -> tuple[float, ...]:
         """The current ground truth, in the order of TRUTH_COLUMNS."""
-        quad, autopilot = self.quad, self.autopilot
+        quad = self.quad
         qw, qx, qy, qz = quat_wxyz_from_matrix(quad._r)
         return (
             quad.t_s,
@@ -213,8 +232,63 @@ class Simulation:
             *quad._w,
             *self._force,
             *self._torque,
-            quad.thrust_norm_cmd,
-            int(autopilot.armed),
-            autopilot.custom_mode,
-            autopilot.landed_state,
+            *quad._f_drag,
+            *(quad._signals or _MOTORS_OFF),
+            *quad._rotor,
+            *self._status(),
         )  # fmt: skip
+
+
+class Simulation(_World):
+    """The standalone vehicle: advance with `advance_to(t_s)` or `step()`; feed it setpoints,
+    commands and parameters in between."""
+
+    def __init__(
+        self,
+        config: SimConfig,
+        scenario: Scenario | None = None,
+        truth_sink: TruthSink | None = None,
+        mocap_sink: MocapSink | None = None,
+        *,
+        spawn_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
+        scenario_delay_s: float = 0.0,
+    ) -> None:
+        self.autopilot = Autopilot(config.px4, config.autopilot)
+        self.vehicle = Multicopter(config, self.autopilot.px4, position_ned_m=spawn_ned_m)
+        vehicle = self.vehicle
+        super().__init__(config, vehicle.quad, vehicle.imu, scenario, truth_sink, mocap_sink, spawn_ned_m, scenario_delay_s)
+        self._autopilot_every_steps = max(1, round(config.vehicle.physics_rate_hz / AUTOPILOT_RATE_HZ))
+        self._state = _StateView(self.quad)
+        self._last_cmd = None
+
+    def on_setpoint(self, thrust_norm: float | None, rate_cmd_frd_rad_s: Sequence[float]) -> None:
+        self.autopilot.on_setpoint(self.t_s, thrust_norm, rate_cmd_frd_rad_s)
+
+    def command(self, command_id: int, params: Sequence[float]) -> int | None:
+        return self.autopilot.command(self.t_s, command_id, params)
+
+    def set_param(self, name: str, value: float | int) -> None:
+        """Set an already validated PX4 parameter; the firmware takes it at once (as PX4's modules do
+        on a parameter update). SimConfigError, and nothing changed, if the firmware cannot fly with it."""
+        if name in FIRMWARE_PARAMS:
+            self.vehicle.configure({**self.autopilot.px4, name: value})
+        self.autopilot.set_param(name, value)
+
+    def step(self) -> None:
+        quad = self.quad
+        if quad.steps % self._autopilot_every_steps == 0:
+            autopilot = self.autopilot
+            cmd = autopilot.update(quad.t_s, self._state)
+            vehicle = self.vehicle
+            if cmd is not self._last_cmd:  # commands are immutable: the same one needs no update
+                self._last_cmd = cmd
+                vehicle.set_setpoint(cmd.thrust_norm, cmd.rate_cmd_frd_rad_s)
+            vehicle.landed = autopilot.maybe_landed
+        self._apply_external(self.autopilot.armed)
+        self.vehicle.step()
+        self._after_step()
+
+    def _status(self) -> tuple[float, int, int, int]:
+        autopilot = self.autopilot
+        return self.vehicle.thrust_norm, int(autopilot.armed), autopilot.custom_mode, autopilot.landed_state
+

@@ -574,7 +574,7 @@ class SimVehicle:
             return
         try:
             value = validate_value("px4", name, decode_param_value(msg.param_value, self._param_type(name)))
-            self.sim.autopilot.set_param(name, value)
+            self.sim.set_param(name, value)
         except SimConfigError as e:
             self._status_text(mavlink.MAV_SEVERITY_WARNING, str(e))
         self._send_param(name)  # the echo confirms the value now in force

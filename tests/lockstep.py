@@ -2,7 +2,9 @@
 
 No sockets and faster than real time: this is how the tests measure long flights (60 s hover,
 felt mass and damping) in seconds. The MAVLink path itself is exercised by the end-to-end tests
-with separate processes; here the autopilot is taken as armed in OFFBOARD once take-off starts.
+with separate processes; here the autopilot is taken as armed in OFFBOARD once take-off starts, and
+each setpoint goes to the airframe's onboard flight controller (PX4's rate loop, allocation and
+thrust model on the IMU's gyro: sim_bridge.flight_controller.Multicopter) as on the real vehicle.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from groundstation.config import Config
 from groundstation.loop import ControlLoop
 from groundstation.report import evaluate_columns
 from groundstation.types import LandedState, Mode, Pose, VehicleStatus
-from sim_bridge.dynamics import Quadrotor
+from sim_bridge.flight_controller import Multicopter
 from sim_bridge.mocap import MocapModel
 from sim_bridge.params import SimConfig
 from sim_bridge.scenario import Scenario, ScenarioClock
@@ -61,7 +63,9 @@ WATCHDOG_S = 0.015
 class Lockstep:
     def __init__(self, cfg: Config, sim: SimConfig, scenario: Scenario | None = None):
         self.cfg = cfg
-        self.quad = Quadrotor(sim.vehicle)
+        self.vehicle_model = Multicopter(sim)
+        self.quad = self.vehicle_model.quad
+        self.landed_thrust_norm = sim.autopilot.landed_thrust_norm
         self.mocap = MocapModel(sim.mocap)
         self.latency_s = sim.mocap.latency_s
         self.loop = ControlLoop(cfg)
@@ -80,7 +84,7 @@ class Lockstep:
     def run_until(self, t_end_s: float, stop=None) -> None:
         """Advance to t_end (or until stop(self) is true), ticking the loop on every mocap frame."""
         while self.t_s < t_end_s - 1e-12:
-            self.quad.step()
+            self.vehicle_model.step()
             self.t_s = self.quad.t_s
             scen_t = self.clock.update(self.t_s, True, -self.quad.position_ned_m[2])
             force, torque = self.scenario.force_at(scen_t) if self.scenario else (np.zeros(3), np.zeros(3))
@@ -104,7 +108,10 @@ class Lockstep:
         cmd = self.loop.step(pose, self.t_s, self.vehicle)
         assert cmd is not None, "the lockstep harness never loses the link"
         armed = self.loop.mode not in (Mode.IDLE, Mode.LANDED)
-        self.quad.set_command(cmd.thrust_norm, cmd.rates_frd_rad_s if armed else None)
+        # PX4 freezes the rate integrator while its land detector says (maybe) landed: on the floor
+        # without thrust (sim_bridge.autopilot's rule, without its hysteresis).
+        landed = self.quad.on_ground and cmd.thrust_norm <= self.landed_thrust_norm
+        self.vehicle_model.set_setpoint(cmd.thrust_norm, cmd.rates_frd_rad_s if armed else None, landed)
         s = self.loop.status(self.t_s)
         tr = self.trace
         tr.t_s.append(self.t_s)

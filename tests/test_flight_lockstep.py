@@ -37,9 +37,9 @@ def test_take_off_hover_land(push_flight):
 
 def test_hover_thrust_is_identified(push_flight):
     ls, r = push_flight
-    from sim_bridge.dynamics import true_hover_thrust_norm
+    from sim_bridge.flight_controller import true_hover_thrust_norm
 
-    assert r["hover_thrust_identified"] == pytest.approx(true_hover_thrust_norm(load_config().vehicle), abs=0.002)
+    assert r["hover_thrust_identified"] == pytest.approx(true_hover_thrust_norm(load_config()), abs=0.002)
 
 
 def test_one_newton_push(push_flight):
@@ -71,19 +71,18 @@ def test_sixty_seconds_of_hover_without_a_switch():
 
 
 def test_another_vehicle_heavier_with_a_quadratic_thrust_curve():
-    """Nothing here is tuned to the default simulator: a 1.6 kg vehicle with a quadratic thrust
-    curve, lower efficiency and a wrong MPC_THR_HOVER still hovers, is pushed and holds."""
-    sim = load_config()
-    sim = dataclasses.replace(sim, vehicle=dataclasses.replace(
-        sim.vehicle, mass_kg=1.6, inertia_kg_m2=(0.04, 0.045, 0.07), thrust_model_factor=0.4,
-        thrust_efficiency=0.9, max_thrust_n=32.0, rate_time_constant_s=0.04))
+    """Nothing here is tuned to the default simulator: a 1.6 kg vehicle (sim_bridge's `heavy`
+    airframe at that mass and inertia) with a steeper thrust curve, its own motors, gains and a wrong
+    MPC_THR_HOVER still hovers, is pushed and holds."""
+    sim = load_config(airframe="heavy")
+    sim = dataclasses.replace(sim, vehicle=dataclasses.replace(sim.vehicle, mass_kg=1.6, inertia_kg_m2=(0.04, 0.045, 0.07)))
     cfg = CFG.replace("vehicle", mass_kg=1.6, inertia_kg_m2=[0.04, 0.045, 0.07])
     ls, r = fly("push_x", cfg=cfg, sim=sim)
     assert r["takeoff_ok"] and r["landed_ok"]
     assert r["false_switches"] == 0 and len(r["interaction_intervals"]) == 1
     assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
     assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.2)
-    assert abs(r["hover_thrust_identified"] - 0.5) > 0.05  # the vehicle's own hint was wrong
+    assert abs(r["hover_thrust_identified"] - sim.px4.MPC_THR_HOVER) > 0.05  # the vehicle's own hint was wrong
 
 
 def test_feedforward_and_compensation_make_the_felt_dynamics_closer():

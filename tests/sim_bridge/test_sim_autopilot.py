@@ -7,7 +7,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.autopilot import KILL_MAGIC, px4_custom_mode
-from sim_bridge.dynamics import true_hover_thrust_norm
+from sim_bridge.dynamics import GRAVITY_M_S2
+from sim_bridge.flight_controller import true_hover_thrust_norm
 from sim_bridge.params import SimConfig, override
 from sim_bridge.simulation import Simulation
 
@@ -20,7 +21,7 @@ REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 
 def fly(sim: Simulation, duration_s: float, thrust_norm: float | None = None, rates=None, stream_hz: float = 50.0) -> None:
     """Advance duration_s; with a thrust, stream body-rate setpoints at stream_hz meanwhile."""
-    rates = sim.config.vehicle.gyro_bias_rad_s if rates is None else rates
+    rates = sim.config.imu.gyro_bias_rad_s if rates is None else rates
     period_s = 1.0 / stream_hz
     end_s = sim.t_s + duration_s
     while sim.t_s < end_s - 1e-9:
@@ -37,15 +38,24 @@ def arm(sim: Simulation, value: int = 1, force: bool = False) -> int:
     return sim.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (value, KILL_MAGIC if force else 0, 0, 0, 0, 0, 0))
 
 
+def climb(sim: Simulation, height_m: float, duration_s: float) -> None:
+    """Stream thrust setpoints of a PD altitude loop on the true state around the true hover thrust."""
+    hover = true_hover_thrust_norm(sim.config)
+    end_s = sim.t_s + duration_s
+    while sim.t_s < end_s - 1e-9:
+        error_m, vz = sim.quad._p[2] + height_m, sim.quad._v[2]
+        thrust = hover * (1.0 + (4.0 * error_m + 3.0 * vz) / GRAVITY_M_S2)
+        sim.on_setpoint(min(max(thrust, 0.0), 1.0), sim.config.imu.gyro_bias_rad_s)
+        sim.advance_to(min(sim.t_s + 0.02, end_s))
+
+
 def airborne(config: SimConfig) -> Simulation:
     """Armed in OFFBOARD, climbed to about 1 m and nearly at rest, setpoints still streaming."""
     sim = Simulation(config)
     fly(sim, 1.2, 0.0)
     assert set_mode(sim, 6) == ACCEPTED and arm(sim) == ACCEPTED
-    fly(sim, 0.6, 0.65)
-    fly(sim, 0.35, 0.3)
-    fly(sim, 0.3, true_hover_thrust_norm(config.vehicle))
-    assert -1.5 < sim.quad.position_ned_m[2] < -0.5 and abs(sim.quad.velocity_ned_m_s[2]) < 0.5
+    climb(sim, 1.0, 3.0)
+    assert -1.1 < sim.quad.position_ned_m[2] < -0.9 and abs(sim.quad.velocity_ned_m_s[2]) < 0.05
     return sim
 
 
@@ -84,7 +94,7 @@ def test_arming_in_offboard_needs_the_stream_and_arming_in_loiter_idles_on_the_g
     assert set_mode(sim, 4, 3) == ACCEPTED and arm(sim) == ACCEPTED
     fly(sim, 3.0)
     assert sim.autopilot.armed and sim.quad.on_ground
-    assert sim.quad.thrust_norm_cmd == config.autopilot.idle_thrust_norm
+    assert sim.vehicle.thrust_norm == config.autopilot.idle_thrust_norm
     assert sim.autopilot.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
 
 
@@ -100,7 +110,7 @@ def test_disarm_refused_in_the_air_and_kill_drops_it(config: SimConfig) -> None:
 
 def test_lost_stream_lands_after_com_of_loss_t_then_disarms(config: SimConfig) -> None:
     sim = airborne(config)
-    sim.on_setpoint(true_hover_thrust_norm(config.vehicle), config.vehicle.gyro_bias_rad_s)  # the last one
+    sim.on_setpoint(true_hover_thrust_norm(config), config.imu.gyro_bias_rad_s)  # the last one
     stop_s = sim.t_s
     while sim.autopilot.custom_mode == OFFBOARD:
         fly(sim, 0.004)
@@ -137,7 +147,7 @@ def test_hold_failsafe_keeps_position_and_a_mode_switch_ends_it(config: SimConfi
 
 def test_offboard_landing_is_detected_and_auto_disarms(config: SimConfig) -> None:
     sim = airborne(config)
-    fly(sim, 3.0, 0.45)  # a slow descent onto the floor
+    fly(sim, 3.0, true_hover_thrust_norm(config) - 0.03)  # a slow descent onto the floor
     assert sim.quad.on_ground and sim.autopilot.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR  # thrust too high
     fly(sim, 1.0, 0.0)
     assert sim.autopilot.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND

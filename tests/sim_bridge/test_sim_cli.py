@@ -18,7 +18,8 @@ SCRIPT = Path(sys.executable).with_name("sim-vehicle")
 SIM_VEHICLE = str(SCRIPT) if SCRIPT.exists() else shutil.which("sim-vehicle")
 TRUTH_HEADER = (
     "t_mono_s,t_sim_s,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,ax_m_s2,ay_m_s2,az_m_s2,qw,qx,qy,qz,"
-    "p_rad_s,q_rad_s,r_rad_s,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,thrust_norm_cmd,armed,custom_mode,landed_state"
+    "p_rad_s,q_rad_s,r_rad_s,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,drag_fx_n,drag_fy_n,drag_fz_n,esc0,esc1,esc2,esc3,"
+    "rotor0_rad_s,rotor1_rad_s,rotor2_rad_s,rotor3_rad_s,thrust_norm_cmd,armed,custom_mode,landed_state"
 ).split(",")
 
 
@@ -101,3 +102,46 @@ def test_bad_config_file_prints_one_error_line_and_exits_2(tmp_path: Path) -> No
     proc = subprocess.run([SIM_VEHICLE, "--config", str(bad)], capture_output=True, text=True, timeout=20)
     assert proc.returncode == 2
     assert proc.stderr == "sim-vehicle: error: [vehicle] mass_kg: must be > 0.0, got 0.0\n"
+
+
+def test_list_airframes_prints_one_name_per_line_and_exits_0() -> None:
+    proc = subprocess.run([SIM_VEHICLE, "--list-airframes"], capture_output=True, text=True, timeout=20)
+    assert (proc.returncode, proc.stderr) == (0, "")
+    assert proc.stdout.splitlines() == ["heavy", "iris", "quad", "small"]
+
+
+@pytest.mark.parametrize(
+    ("profile", "expected"),
+    [
+        ("[vehicle]\nmass_kg = -1.08\n", "bad.toml: [vehicle] mass_kg: must be > 0.0, got -1.08"),
+        ("[vehicle]\nrotor_direction = [1, 1, -1, 0]\n",
+         "bad.toml: [vehicle] rotor_direction: must be one of [-1.0, 1.0], got 0.0"),
+        ("[vehicle]\nrotor_x_frd_m = [0.1, -0.1, 0.1]\n", "bad.toml: [vehicle] rotor_x_frd_m: expected a list of 4 numbers"),
+        ("[vehicle]\nmass = 1.0\n", "bad.toml: [vehicle] mass: unknown key"),
+        ("[vehicle]\nphysics_rate_hz = 2000\n", "bad.toml: [vehicle] physics_rate_hz: a simulator key, not an airframe's"),
+        ("[mocap]\nrate_hz = 50\n", "bad.toml: [mocap]: unknown section"),
+        ("[px4]\nMC_ROLLRATE_P = 0.9\n", "bad.toml: [px4] MC_ROLLRATE_P: must be <= 0.5, got 0.9"),
+    ],
+)
+def test_a_malformed_airframe_is_one_line_naming_the_file_and_key(tmp_path: Path, profile: str, expected: str) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(profile)
+    proc = subprocess.run([SIM_VEHICLE, "--airframe", str(bad)], capture_output=True, text=True, timeout=20)
+    assert (proc.returncode, proc.stdout) == (2, "")
+    assert proc.stderr.startswith(f"sim-vehicle: error: {expected}") and proc.stderr.count("\n") == 1, proc.stderr
+
+
+def test_an_unknown_airframe_names_the_profiles() -> None:
+    proc = subprocess.run([SIM_VEHICLE, "--airframe", "hexa"], capture_output=True, text=True, timeout=20)
+    assert proc.returncode == 2
+    assert proc.stderr == (
+        "sim-vehicle: error: [vehicle] airframe: no such airframe 'hexa' (one of heavy, iris, quad, small, or a .toml file)\n"
+    )
+
+
+def test_the_chosen_airframe_flies_and_is_in_the_ready_line(client: MavClient, mocap_socket: socket.socket) -> None:
+    mocap = f"127.0.0.1:{mocap_socket.getsockname()[1]}"
+    proc = start("--mavlink", client.vehicle_url, "--mocap", mocap, "--airframe", "small", "--duration", "0.3")
+    out, err = proc.communicate(timeout=15)
+    assert (proc.returncode, err) == (0, "")
+    assert " body=quad1 airframe=small scenario=none" in out

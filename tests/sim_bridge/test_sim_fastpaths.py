@@ -123,7 +123,7 @@ def test_mocap_noise_is_numpys_normal_stream_and_the_rate_is_exact(config: SimCo
 
 def test_a_flying_step_costs_a_few_microseconds(config: SimConfig) -> None:
     sim = Simulation(config, truth_sink=lambda row: None, mocap_sink=lambda frame: None)
-    bias = config.vehicle.gyro_bias_rad_s
+    bias = config.imu.gyro_bias_rad_s
     for _ in range(120):
         sim.on_setpoint(0.0, bias)
         sim.advance_to(sim.t_s + 0.01)
@@ -136,4 +136,4 @@ def test_a_flying_step_costs_a_few_microseconds(config: SimConfig) -> None:
     step_us = (time.process_time() - start_s) / 3000 * 1e6
     print(f"Simulation.step flying in OFFBOARD, truth and mocap sinks: {step_us:.1f} us")
     assert not sim.quad.on_ground
-    assert step_us < 30.0  # ~8 us on the reference machine (was ~28 us); generous for a loaded CI
+    assert step_us < 40.0  # ~11 us on this project's machine (rotor-level physics, PX4 firmware at 400 Hz); was ~8

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim_mav_client import GCS_COMPID, GCS_SYSID, MavClient
 
 from sim_bridge.autopilot import KILL_MAGIC
-from sim_bridge.dynamics import true_hover_thrust_norm
+from sim_bridge.flight_controller import true_hover_thrust_norm
 from sim_bridge.vehicle import SimVehicle
 
 OFFBOARD = 0x00060000
@@ -24,7 +24,7 @@ CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 async def go_offboard_and_arm(client: MavClient, vehicle: SimVehicle) -> None:
     """Stream 50 Hz setpoints (bias-compensated rates, idle thrust) for 1.2 s, then OFFBOARD and arm."""
-    client.rates_frd_rad_s = vehicle.config.vehicle.gyro_bias_rad_s
+    client.rates_frd_rad_s = vehicle.config.imu.gyro_bias_rad_s
     client.thrust_norm = 0.0
     client.start_stream(50.0)
     await asyncio.sleep(1.2)
@@ -88,7 +88,7 @@ async def test_offboard_refused_without_stream_then_arm_climb_failsafe_land_disa
     await asyncio.sleep(0.6)
     client.thrust_norm = 0.3  # brake the climb
     await asyncio.sleep(0.35)
-    client.thrust_norm = true_hover_thrust_norm(vehicle.config.vehicle)
+    client.thrust_norm = true_hover_thrust_norm(vehicle.config)
     await asyncio.sleep(0.3)
     client.drain()
     pos = await client.recv("LOCAL_POSITION_NED", 1.0)
@@ -120,7 +120,7 @@ async def test_roll_right_then_kill_disarms_in_the_air_and_it_falls(vehicle: Sim
     client.thrust_norm = 0.65
     await asyncio.sleep(0.6)
     assert vehicle.sim.quad.position_ned_m[2] < -0.3
-    bx, by, bz = vehicle.config.vehicle.gyro_bias_rad_s
+    bx, by, bz = vehicle.config.imu.gyro_bias_rad_s
     client.rates_frd_rad_s = (bx + 0.4, by, bz)  # roll right (FRD: +p)
     await asyncio.sleep(0.4)
     client.rates_frd_rad_s = (bx, by, bz)
@@ -237,3 +237,27 @@ async def test_malformed_datagrams_are_counted_not_fatal(vehicle: SimVehicle, cl
     assert vehicle.stats["bad_packets"] >= 2
     client.mav.ping_send(1, 1, 0, 0)
     assert (await client.recv("PING", 1.0)).time_usec == 1  # still alive and answering
+
+
+async def test_the_airframes_firmware_parameters_are_served_and_a_gain_set_takes_effect(
+    vehicle: SimVehicle, client: MavClient
+) -> None:
+    expected = {"THR_MDL_FAC": 0.0, "CA_ROTOR0_PY": 0.159, "CA_ROTOR2_KM": -0.05, "MC_ROLLRATE_P": 0.15, "MC_YAWRATE_I": 0.1}
+    for name, value in expected.items():
+        client.mav.param_request_read_send(1, 1, name.encode(), -1)
+        p = await client.recv("PARAM_VALUE", 1.0, where=lambda m, name=name: m.param_id == name)
+        assert p.param_value == pytest.approx(value) and p.param_type == mavlink.MAV_PARAM_TYPE_REAL32
+    client.mav.param_request_read_send(1, 1, b"IMU_GYRO_RATEMAX", -1)
+    p = await client.recv("PARAM_VALUE", 1.0, where=lambda m: m.param_id == "IMU_GYRO_RATEMAX")
+    assert p.param_type == mavlink.MAV_PARAM_TYPE_INT32 and struct.unpack("<i", struct.pack("<f", p.param_value))[0] == 400
+    assert p.param_count == 41
+    client.mav.param_set_send(1, 1, b"MC_ROLLRATE_P", 0.12, mavlink.MAV_PARAM_TYPE_REAL32)
+    p = await client.recv("PARAM_VALUE", 1.0, where=lambda m: m.param_id == "MC_ROLLRATE_P")
+    assert p.param_value == pytest.approx(0.12)
+    assert vehicle.sim.vehicle.controller.rate_control._p[0] == pytest.approx(0.12)
+    client.mav.param_set_send(1, 1, b"CA_ROTOR3_KM", 0.05, mavlink.MAV_PARAM_TYPE_REAL32)
+    client.mav.param_set_send(1, 1, b"CA_ROTOR2_KM", 0.05, mavlink.MAV_PARAM_TYPE_REAL32)  # all CCW: no yaw left
+    text = await client.recv("STATUSTEXT", 1.0)
+    assert "CA_ROTOR" in text.text
+    p = await client.recv("PARAM_VALUE", 1.0, where=lambda m: m.param_id == "CA_ROTOR2_KM")
+    assert p.param_value == pytest.approx(-0.05)  # refused: the value in force is echoed

@@ -1,0 +1,105 @@
+"""Onboard sensor models: what the vehicle's IMU measures of the true state (body FRD, SI units).
+
+`Triad` is one 3-axis sensor: truth + a constant bias + white noise of a given density, plus whatever
+disturbance the caller adds; `Imu` is a gyro and an accelerometer on the airframe, whose rotors shake
+them once per revolution. A sample stands for the average over its interval `dt_s`, so white noise
+of density N (unit/sqrt(Hz)) has the standard deviation N / sqrt(dt_s): a 1 kHz sample is noisier
+than a 50 Hz one, as PX4's integrated IMU data is. A magnetometer or barometer for PX4's
+HIL_SENSOR is another `Triad` (or a scalar reading of the same `NormalStream`) next to these.
+
+Pure and clock-injected; noise comes from numpy's generator in blocks, on plain floats, because the
+rate controller samples the gyro at hundreds of Hz for every simulated vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from sim_bridge.params import ImuParams
+
+NOISE_BLOCK = 3 * 512
+
+
+class NormalStream:
+    """Standard normal numbers from one seeded generator, drawn a block at a time.
+
+    Each sensor has its own stream (seed, key), so how often one is read never changes another's
+    noise: the gyro the rate controller flies on is the same whatever the telemetry streams.
+    """
+
+    def __init__(self, seed: int, key: int) -> None:
+        self._rng = np.random.default_rng([seed, key])
+        self._block: list[float] = []
+        self._index = 0
+
+    def three(self) -> tuple[float, float, float]:
+        i = self._index
+        if i + 3 > len(self._block):
+            self._block = self._rng.standard_normal(NOISE_BLOCK).tolist()
+            i = 0
+        self._index = i + 3
+        z = self._block
+        return z[i], z[i + 1], z[i + 2]
+
+
+class Triad:
+    """A 3-axis sensor: reading = truth + bias + white noise (density per sqrt(Hz)) + disturbance."""
+
+    def __init__(self, bias: Sequence[float], noise_density_per_sqrt_hz: float, normals: NormalStream) -> None:
+        self.bias = (float(bias[0]), float(bias[1]), float(bias[2]))
+        self.noise_density = float(noise_density_per_sqrt_hz)
+        self._normals = normals
+
+    def measure(
+        self, x: float, y: float, z: float, dt_s: float, disturbance: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> tuple[float, float, float]:
+        """One reading of the true (x, y, z), averaged over dt_s seconds."""
+        sigma = self.noise_density / math.sqrt(dt_s)
+        n0, n1, n2 = self._normals.three()
+        bx, by, bz = self.bias
+        d0, d1, d2 = disturbance
+        return x + bx + sigma * n0 + d0, y + by + sigma * n1 + d1, z + bz + sigma * n2 + d2
+
+
+class Imu:
+    """Gyro (rad/s) and accelerometer (m/s^2), body FRD, on an airframe with rotors up to max_rotor_speed.
+
+    Vibration: the rotors' imbalance shakes the IMU once per revolution (x with sin, y with cos of
+    the rotors' mean angle, z at twice the rate: the blade pass of two-bladed props), with the
+    configured amplitudes at full speed scaled by (speed / max speed)^2, as an imbalance force is.
+    A sample takes the vibration at its instant (aliased, as a real IMU's is at a low sample rate).
+    The rotor angle and mean speed come from the rigid body (Quadrotor.rotor_angle_rad).
+    """
+
+    def __init__(self, params: ImuParams, max_rotor_speed_rad_s: float) -> None:
+        self.params = params
+        self.gyro = Triad(params.gyro_bias_rad_s, params.gyro_noise_rad_s_per_sqrt_hz, NormalStream(params.seed, 0))
+        self.accel = Triad(params.accel_bias_m_s2, params.accel_noise_m_s2_per_sqrt_hz, NormalStream(params.seed, 1))
+        self._inv_max_speed2 = 1.0 / max_rotor_speed_rad_s**2
+
+    def _shake(self, amplitude: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float) -> tuple[float, float, float]:
+        level = rotor_speed_rad_s * rotor_speed_rad_s * self._inv_max_speed2
+        return (
+            amplitude[0] * level * math.sin(rotor_angle_rad),
+            amplitude[1] * level * math.cos(rotor_angle_rad),
+            amplitude[2] * level * math.sin(2.0 * rotor_angle_rad),
+        )
+
+    def read_gyro(
+        self, rate_frd_rad_s: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float, dt_s: float
+    ) -> tuple[float, float, float]:
+        """The gyro's body rates (FRD, rad/s), averaged over dt_s, with the rotors at their mean
+        angle and speed (rad, rad/s)."""
+        shake = self._shake(self.params.gyro_vibration_rad_s, rotor_angle_rad, rotor_speed_rad_s)
+        return self.gyro.measure(rate_frd_rad_s[0], rate_frd_rad_s[1], rate_frd_rad_s[2], dt_s, shake)
+
+    def read_accel(
+        self, specific_force_frd_m_s2: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float, dt_s: float
+    ) -> tuple[float, float, float]:
+        """The accelerometer's specific force (FRD, m/s^2; -g along z at rest), averaged over dt_s."""
+        shake = self._shake(self.params.accel_vibration_m_s2, rotor_angle_rad, rotor_speed_rad_s)
+        f = specific_force_frd_m_s2
+        return self.accel.measure(f[0], f[1], f[2], dt_s, shake)
