@@ -1,14 +1,23 @@
 """The whole simulated vehicle without I/O: airframe + firmware + autopilot + scenario + hand + mocap.
 
 Pure and clock-injected: `t_s` is simulation time in seconds since start, advanced in the rigid
-body's fixed steps.
+body's fixed steps. Two ways to fly the same airframe, scenario, mocap and truth log:
 
 - `Simulation`: the standalone vehicle. The autopilot (sim_bridge.autopilot: commander, OFFBOARD,
   AUTO.LAND/LOITER, land detector) runs every `1 / AUTOPILOT_RATE_HZ` and hands its thrust + body
   rate setpoint to the onboard flight controller (sim_bridge.flight_controller: PX4's rate loop,
   allocation and thrust model at IMU_GYRO_RATEMAX), which drives the ESCs.
+- `HilSimulation`: the motors come from outside, for PX4 SITL flying this physics. Interface:
+  `set_actuator_controls(controls, armed)` with PX4's HIL_ACTUATOR_CONTROLS: `controls[0:4]` the
+  motor outputs 0..1 in PX4's motor order (the airframe's rotor order; `iris` is airframe 10016's),
+  `armed` = its `mode` has MAV_MODE_FLAG_SAFETY_ARMED (disarmed: the ESCs stop the motors); they
+  hold until the next call. `read_imu(dt_s)` samples the IMU (gyro rad/s and accelerometer m/s^2,
+  body FRD, with the airframe's bias, noise and vibration) for HIL_SENSOR; the rigid body's truth
+  (`quad`: position, velocity, attitude, rates) is there for HIL_GPS / HIL_STATE_QUATERNION. Set
+  `custom_mode` and `landed_state` from PX4's HEARTBEAT / EXTENDED_SYS_STATE for the truth log;
+  the scenario's "takeoff" time reference follows `armed`. No autopilot model runs: PX4 is it.
 
-`vehicle.py` drives `Simulation` in real time; a lockstep harness can drive it directly. The
+`vehicle.py` drives `Simulation` in real time; a lockstep harness can drive either directly. The
 ground-truth sink gets a row every 10 ms, the mocap sink a frame at the mocap rate. Frames: world
 NED, body FRD.
 
@@ -20,6 +29,7 @@ AUTO controller reads them) and the flight controller a new setpoint only when t
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -88,8 +98,7 @@ class _StateView:
 
 
 class _World:
-    """The vehicle's world without its flight control: the rigid body and IMU, the scenario and
-    hand, mocap, truth.
+    """What both ways of flying share: the rigid body and IMU, the scenario and hand, mocap, truth.
 
     `spawn_ned_m`: where the vehicle starts (on the floor: z is clamped to 0 by the floor).
     `scenario_delay_s`: the scenario runs this much later than its time reference (a fleet's stagger).
@@ -219,6 +228,11 @@ class _World:
         """(thrust_norm_cmd, armed, custom_mode, landed_state) for the truth row."""
         raise NotImplementedError
 
+    def read_accel(self, dt_s: float) -> tuple[float, float, float]:
+        """The accelerometer now (specific force, body FRD, m/s^2), averaged over dt_s."""
+        quad = self.quad
+        return self.imu.read_accel(quad.specific_force_floats(), quad.rotor_angle_rad, quad.mean_rotor_speed_rad_s, dt_s)
+
     def truth_row(self) -> tuple[float, ...]:
         """The current ground truth, in the order of TRUTH_COLUMNS."""
         quad = self.quad
@@ -292,3 +306,44 @@ class Simulation(_World):
         autopilot = self.autopilot
         return self.vehicle.thrust_norm, int(autopilot.armed), autopilot.custom_mode, autopilot.landed_state
 
+
+class HilSimulation(_World):
+    """The airframe with its motors commanded from outside (PX4's HIL_ACTUATOR_CONTROLS); see the
+    module docstring for the interface."""
+
+    def __init__(
+        self,
+        config: SimConfig,
+        scenario: Scenario | None = None,
+        truth_sink: TruthSink | None = None,
+        mocap_sink: MocapSink | None = None,
+        *,
+        spawn_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
+        scenario_delay_s: float = 0.0,
+    ) -> None:
+        quad = Quadrotor(config.vehicle, position_ned_m=spawn_ned_m)
+        imu = Imu(config.imu, config.vehicle.rotor_max_speed_rad_s)
+        super().__init__(config, quad, imu, scenario, truth_sink, mocap_sink, spawn_ned_m, scenario_delay_s)
+        self.armed = False
+        self.custom_mode = 0  # PX4's, for the truth log (HEARTBEAT.custom_mode)
+        self.landed_state = 0  # PX4's MAV_LANDED_STATE, for the truth log
+
+    def set_actuator_controls(self, controls: Sequence[float], armed: bool) -> None:
+        """PX4's motor outputs (HIL_ACTUATOR_CONTROLS.controls, 0..1, its motor order; the first 4
+        are used) and whether it is armed; held until the next call."""
+        self.armed = bool(armed)
+        self.quad.set_motor_commands([float(u) for u in controls[:4]] if self.armed else None)
+
+    def read_imu(self, dt_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(gyro rad/s, accelerometer m/s^2), body FRD, each averaged over dt_s (the HIL_SENSOR period)."""
+        quad = self.quad
+        gyro = self.imu.read_gyro(quad._w, quad.rotor_angle_rad, quad.mean_rotor_speed_rad_s, dt_s)
+        return gyro, self.read_accel(dt_s)
+
+    def step(self) -> None:
+        self._apply_external(self.armed)
+        self.quad.step()
+        self._after_step()
+
+    def _status(self) -> tuple[float, int, int, int]:
+        return math.nan, int(self.armed), self.custom_mode, self.landed_state
