@@ -131,6 +131,7 @@ class TelemetryParams:
     extended_sys_state_hz: float = _spec(0.0, 1000.0)
     sys_status_hz: float = _spec(0.0, 1000.0)
     heartbeat_hz: float = _spec(0.0, 1000.0)
+    highres_imu_hz: float = _spec(0.0, 1000.0)
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,8 @@ from sim_bridge.scenario import Scenario, ScenarioClock
 from sim_bridge.sensors import Imu
 
 TRUTH_PERIOD_S = 0.01
+# PX4 integrates the IMU over 1 / IMU_INTEG_RATE (200 Hz) before publishing it (HIGHRES_IMU).
+IMU_INTEGRATION_S = 1.0 / 200.0
 # Columns of a truth row as the simulation makes it; the CSV log puts t_mono_s in front.
 TRUTH_COLUMNS = (
     "t_sim_s",
@@ -287,6 +289,11 @@ class Simulation(_World):
         if name in FIRMWARE_PARAMS:
             self.vehicle.configure({**self.autopilot.px4, name: value})
         self.autopilot.set_param(name, value)
+
+    def imu_sample(self) -> tuple[int, tuple[float, float, float], tuple[float, float, float]]:
+        """(time_usec on the boot clock, accelerometer m/s^2, gyro rad/s), body FRD, for HIGHRES_IMU:
+        the gyro sample the rate loop read last, the accelerometer averaged as PX4's IMU integration is."""
+        return int(self.quad.t_s * 1e6), self.read_accel(IMU_INTEGRATION_S), self.vehicle.gyro_frd_rad_s
 
     def step(self) -> None:
         quad = self.quad

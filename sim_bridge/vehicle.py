@@ -77,7 +77,10 @@ STREAM_RATE_KEYS = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "local_position_ned_hz",
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "extended_sys_state_hz",
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: "sys_status_hz",
+    mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: "highres_imu_hz",
 }
+# HIGHRES_IMU.fields_updated: accelerometer and gyro only (no magnetometer or barometer yet).
+HIGHRES_IMU_ACCEL_GYRO = 0x3F
 # PX4 answers these two commands whatever the target component, and also when sent to system 0.
 BROADCAST_COMMANDS = (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 # Unsigned framing without pymavlink objects (sim_bridge.mavfast) for the streamed messages ...
@@ -87,6 +90,7 @@ _TX_ATTITUDE_QUATERNION = FastEncoder(mavlink.MAVLink_attitude_quaternion_messag
 _TX_LOCAL_POSITION_NED = FastEncoder(mavlink.MAVLink_local_position_ned_message)
 _TX_EXTENDED_SYS_STATE = FastEncoder(mavlink.MAVLink_extended_sys_state_message)
 _TX_SYS_STATUS = FastEncoder(mavlink.MAVLink_sys_status_message)
+_TX_HIGHRES_IMU = FastEncoder(mavlink.MAVLink_highres_imu_message)
 # ... and for the two messages the ground station sends at its control and mocap rates.
 _RX = FastDecoder([mavlink.MAVLink_set_attitude_target_message, mavlink.MAVLink_odometry_message])
 MAVLINK_VERSION_BYTE = 3  # HEARTBEAT.mavlink_version as pymavlink fills it in
@@ -216,6 +220,7 @@ class SimVehicle:
             mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_local_position_ned,
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_extended_sys_state,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+            mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: self._send_highres_imu,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._send_home_position,
         }
@@ -668,6 +673,18 @@ class SimVehicle:
             _TX_SYS_STATUS.send(self._conn, SENSORS, SENSORS, SENSORS, 250, 16200, -1, 0, 0, 0, 0, 0, 0, -1, 0, 0, 0)
             return
         self._conn.mav.sys_status_send(SENSORS, SENSORS, SENSORS, 250, 16200, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def _send_highres_imu(self) -> None:
+        # Raw, biased IMU (no EKF to remove the biases), body FRD, on the vehicle's boot clock.
+        time_usec, (ax, ay, az), (gx, gy, gz) = self.sim.imu_sample()
+        if self._fast:  # wire order: time_usec, acc, gyro, mag, abs/diff pressure, pressure_alt, temperature, fields_updated, id
+            _TX_HIGHRES_IMU.send(
+                self._conn, time_usec, ax, ay, az, gx, gy, gz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, HIGHRES_IMU_ACCEL_GYRO, 0
+            )
+            return
+        self._conn.mav.highres_imu_send(
+            time_usec, ax, ay, az, gx, gy, gz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, HIGHRES_IMU_ACCEL_GYRO, 0
+        )
 
     def _send_autopilot_version(self) -> None:
         self._conn.mav.autopilot_version_send(

@@ -37,6 +37,7 @@ STREAMED = {
     "extended_sys_state": (lambda: (0, random.randint(0, 4)), lambda a: a),
     "sys_status": (lambda: (7, 7, 3, 250, 16200, -1, random.choice([-1, 0, 100]), 0, 0, 0, 0, 0, 0),
                    lambda a: (*a[:6], *a[7:], a[6], 0, 0, 0)),
+    "highres_imu": (lambda: (random.randint(0, 2**63), *[_f() for _ in range(13)], 0x3F, 0), lambda a: a),
 }
 
 

@@ -23,7 +23,7 @@ def test_defaults_are_the_quad_airframe_with_px4s_own_parameters() -> None:
     assert c.imu.gyro_bias_rad_s == (0.008, -0.006, 0.004)
     assert (c.mocap.rate_hz, c.mocap.latency_s, c.mocap.address) == (100.0, 0.005, "127.0.0.1:15010")
     assert (c.mavlink.url, c.mavlink.sysid, c.mavlink.compid) == ("udpout:127.0.0.1:14540", 1, 1)
-    assert c.telemetry.attitude_hz == 50.0 and c.telemetry.heartbeat_hz == 1.0
+    assert c.telemetry.attitude_hz == 50.0 and c.telemetry.heartbeat_hz == 1.0 and c.telemetry.highres_imu_hz == 50.0
     assert (c.px4.MPC_THR_HOVER, c.px4.COM_OF_LOSS_T, c.px4.COM_OBL_RC_ACT, c.px4.COM_DISARM_LAND) == (0.5, 1.0, 4, 2.0)
     # PX4's defaults (mc_rate_control_params.c, motor_params.c), which the quad's firmware keeps
     assert (c.px4.MC_ROLLRATE_P, c.px4.MC_ROLLRATE_I, c.px4.MC_ROLLRATE_D, c.px4.MC_RR_INT_LIM) == (0.15, 0.2, 0.003, 0.3)

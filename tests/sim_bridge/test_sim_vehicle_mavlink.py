@@ -239,6 +239,30 @@ async def test_malformed_datagrams_are_counted_not_fatal(vehicle: SimVehicle, cl
     assert (await client.recv("PING", 1.0)).time_usec == 1  # still alive and answering
 
 
+async def test_highres_imu_streams_the_raw_imu_on_the_boot_clock_and_its_rate_can_be_raised(
+    vehicle: SimVehicle, client: MavClient
+) -> None:
+    client.drain()
+    messages = await client.collect("HIGHRES_IMU", 2.0)
+    assert len(messages) == pytest.approx(100, abs=8)  # [telemetry] highres_imu_hz = 50
+    imu = vehicle.config.imu
+    acc = [(m.xacc, m.yacc, m.zacc) for m in messages]
+    gyro = [(m.xgyro, m.ygyro, m.zgyro) for m in messages]
+    # resting disarmed on the floor: -g along body z plus the biases (no EKF removes them)
+    assert [sum(a[i] for a in acc) / len(acc) for i in range(3)] == pytest.approx(
+        [imu.accel_bias_m_s2[0], imu.accel_bias_m_s2[1], imu.accel_bias_m_s2[2] - 9.80665], abs=0.02
+    )
+    assert [sum(g[i] for g in gyro) / len(gyro) for i in range(3)] == pytest.approx(imu.gyro_bias_rad_s, abs=0.002)
+    assert {m.fields_updated for m in messages} == {0x3F}  # accelerometer and gyro, no magnetometer or baro yet
+    times = [m.time_usec for m in messages]
+    assert times == sorted(times) and times[-1] * 1e-6 == pytest.approx(vehicle.sim.t_s, abs=0.2)
+    ack = await client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 5000)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    await asyncio.sleep(0.2)
+    client.drain()
+    assert len(await client.collect("HIGHRES_IMU", 1.0)) == pytest.approx(200, abs=20)
+
+
 async def test_the_airframes_firmware_parameters_are_served_and_a_gain_set_takes_effect(
     vehicle: SimVehicle, client: MavClient
 ) -> None:
