@@ -51,8 +51,12 @@ class FlightController:
     Raises SimConfigError for parameters it cannot fly with (a rotor geometry without authority).
     """
 
-    def __init__(self, px4: Mapping[str, float], previous: FlightController | None = None) -> None:
-        self.rate_hz = float(px4["IMU_GYRO_RATEMAX"])
+    def __init__(
+        self, px4: Mapping[str, float], previous: FlightController | None = None, max_rate_hz: float = math.inf
+    ) -> None:
+        # The gyro cannot be read faster than the rigid body steps (max_rate_hz): its filters are
+        # designed for the rate it is really read at.
+        self.rate_hz = min(float(px4["IMU_GYRO_RATEMAX"]), max_rate_hz)
         self._filter_params = (self.rate_hz, float(px4["IMU_GYRO_CUTOFF"]), float(px4["IMU_DGYRO_CUTOFF"]))
         self.gyro_filter = AngularVelocityFilter(*self._filter_params)
         self.rate_control = RateController(px4)
@@ -118,7 +122,7 @@ class Multicopter:
         cannot fly with them. In flight the integrator and, unless their parameters changed, the
         gyro filters carry over."""
         previous = self.controller
-        controller = FlightController(px4, previous)
+        controller = FlightController(px4, previous, max_rate_hz=self.quad.params.physics_rate_hz)
         self.controller = controller
         if previous is None or previous.rate_hz != controller.rate_hz:
             self._period_s = 1.0 / controller.rate_hz

@@ -50,6 +50,9 @@ def test_the_rate_loop_runs_at_imu_gyro_ratemax() -> None:
             vehicle.step()
         assert len(gyro_reads) == rate_hz
         assert set(np.round(np.diff(gyro_reads), 6)) <= {round(math.floor(1000 / rate_hz) / 1000, 6), round(math.ceil(1000 / rate_hz) / 1000, 6)}
+    # faster than the physics: every step, with the filters designed for the physics rate
+    fast = Multicopter(override(load_config(), "px4", "IMU_GYRO_RATEMAX", 2000), position_ned_m=(0.0, 0.0, -5.0))
+    assert fast.controller.rate_hz == 1000.0
 
 
 def hovering(config: SimConfig) -> Multicopter:
