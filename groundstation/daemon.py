@@ -3,7 +3,8 @@ vehicle, or every vehicle of `[[vehicles]]` (`--vehicles N`) at once.
 
 SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disarm), and so does
 SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resume).
-With `json_status` it prints one status object per line, once a second. Neither the status lines
+With `json_status` it prints one status object per line, once a second, and a last one after
+landing (so the last line says how it ended: disarmed). Neither the status lines
 (stdout) nor the event lines (stderr) can block the control loop (`lines.LineWriter`).
 """
 
@@ -91,6 +92,8 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         code = 1
     finally:
         status_task.cancel()
+        # the state it ends in (disarmed, landed): the last periodic line may be a second older, before the disarm
+        _print_status(fleet, opts.json_status, out)
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
             loop.remove_signal_handler(sig)
         await fleet.close()
@@ -100,17 +103,21 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
 
 
 async def _status_printer(fleet: Fleet, as_json: bool, out: LineWriter) -> None:
-    """Once a second, per vehicle: one JSON object (with `tick_latency_ms` over that second) or one line."""
     while True:
         await asyncio.sleep(1.0)
-        for rt in fleet.runtimes:
-            snap = rt.snapshot()
-            snap["tick_latency_ms"] = rt.latency.take()
-            if as_json:
-                out.line(json.dumps(snap))
-                continue
-            p, f = snap["position"], snap["f_hat_norm_n"]
-            who = f"v{snap['sysid']:<3} " if len(fleet) > 1 else ""
-            out.line(f"{who}{snap['mode']:<12} {snap['flight_mode']:<12} armed={int(snap['armed'])} "
-                     f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) m  |f|={f:.2f} N "
-                     f"(threshold {snap['threshold_n']:.2f})  mocap {snap['mocap_rate_hz']:.0f} Hz")
+        _print_status(fleet, as_json, out)
+
+
+def _print_status(fleet: Fleet, as_json: bool, out: LineWriter) -> None:
+    """Per vehicle: one JSON object (with `tick_latency_ms` since the previous line) or one line."""
+    for rt in fleet.runtimes:
+        snap = rt.snapshot()
+        snap["tick_latency_ms"] = rt.latency.take()
+        if as_json:
+            out.line(json.dumps(snap))
+            continue
+        p, f = snap["position"], snap["f_hat_norm_n"]
+        who = f"v{snap['sysid']:<3} " if len(fleet) > 1 else ""
+        out.line(f"{who}{snap['mode']:<12} {snap['flight_mode']:<12} armed={int(snap['armed'])} "
+                 f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) m  |f|={f:.2f} N "
+                 f"(threshold {snap['threshold_n']:.2f})  mocap {snap['mocap_rate_hz']:.0f} Hz")

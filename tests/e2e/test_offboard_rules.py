@@ -1,6 +1,7 @@
 """PX4's OFFBOARD rules and failsafes, seen from the ground station's own MAVLink link."""
 
 import asyncio
+import json
 import signal
 import time
 
@@ -62,3 +63,5 @@ def test_daemon_sigint_lands_then_exits_zero(procs):
     assert -t["z_m"][-1] < 0.02 and t["armed"][-1] == 0
     err = gs.stderr.read()
     assert "landing" in err and "disarmed" in err
+    last = json.loads(gs.stdout.read().strip().splitlines()[-1])  # the state it ended in, after the disarm
+    assert last["mode"] == "landed" and last["armed"] is False
