@@ -34,7 +34,11 @@ class TruthLog:
         self.rows_written = 0
 
     def write(self, row: tuple[float, ...]) -> None:
-        self._file.write(self._format % (self._mono0_s + row[0], *row))
+        self.write_at(self._mono0_s + row[0], row)
+
+    def write_at(self, t_mono_s: float, row: tuple[float, ...]) -> None:
+        """A row stamped by the caller (a simulator whose clock is not the host's: PX4 SIH)."""
+        self._file.write(self._format % (t_mono_s, *row))
         self.rows_written += 1
         now_s = time.monotonic()
         if now_s - self._last_flush_s >= FLUSH_PERIOD_S:
