@@ -59,6 +59,15 @@ def _parser() -> argparse.ArgumentParser:
     fleet.add_argument("--scenario-on", metavar="LIST", help="apply --scenario only to these vehicle numbers (comma-separated)")
     fleet.add_argument("--stagger", type=float, default=0.0, metavar="S", help="run vehicle k's scenario (k-1)*S seconds later")
     parser.add_argument("--mocap-rate", type=float, metavar="HZ", help="mocap frames per second (overrides [mocap] rate_hz)")
+    px4 = parser.add_argument_group("PX4 SITL as the vehicle instead (docs/px4.md)")
+    px4.add_argument(
+        "--px4", nargs="?", const="", metavar="DIR",
+        help="run PX4 SITL from this build folder (PX4-Autopilot/build/px4_sitl_default; without DIR: $PX4_BUILD_DIR)",
+    )  # fmt: skip
+    px4.add_argument("--airframe", metavar="NAME", help="sih (default), none_iris, or MODEL:AUTOSTART[:SIMULATOR]")
+    px4.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a PX4 parameter (repeatable)")
+    px4.add_argument("--instance", type=int, metavar="N", help="PX4 instance number 0..9 (default: the first free one)")
+    px4.add_argument("--px4-workdir", metavar="DIR", help="PX4's working folder, kept (default: a temporary one, removed)")
     return parser
 
 
@@ -199,6 +208,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration is not None and args.duration <= 0:
         print(f"sim-vehicle: error: --duration must be > 0, got {args.duration}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
+    from sim_bridge import px4_run
+    from sim_bridge.px4_sitl import Px4Error
+
+    try:
+        px4_run.check_options(args, _parser().parse_args([]))
+        if args.px4 is not None:
+            return _run_px4(args)
+    except Px4Error as e:
+        print(f"sim-vehicle: error: {e}", file=sys.stderr)
+        return EXIT_CONFIG_ERROR
     try:
         config, scenario = _configure(args)
         key = read_key(args.signing_key) if args.signing_key is not None else None
@@ -219,6 +238,27 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim-vehicle: error: {e}", file=sys.stderr)
         return 1
     return 0
+
+
+def _run_px4(args: argparse.Namespace) -> int:
+    from sim_bridge import px4_run
+    from sim_bridge.px4_sitl import Px4Error
+
+    opts = px4_run.Px4RunOptions(
+        build=args.px4, airframe=args.airframe or "sih", params=px4_run.parse_params(args.param), instance=args.instance,
+        workdir=args.px4_workdir, truth_log=args.truth_log, duration_s=args.duration, sysid=args.sysid or 1,
+    )  # fmt: skip
+    px4 = px4_run.prepare(opts)  # a Px4Error up to here is a bad option (exit 2); from here a failed start (1)
+    try:
+        return asyncio.run(px4_run.run(px4, opts))
+    except Px4Error as e:
+        print(f"sim-vehicle: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:  # a Ctrl-C before the signal handlers were installed (PX4 is stopped by then)
+        return 0
+    except OSError as e:  # e.g. a --truth-log path that cannot be written
+        print(f"sim-vehicle: error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
