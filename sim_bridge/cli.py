@@ -68,6 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     px4.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a PX4 parameter (repeatable)")
     px4.add_argument("--instance", type=int, metavar="N", help="PX4 instance number 0..9 (default: the first free one)")
     px4.add_argument("--px4-workdir", metavar="DIR", help="PX4's working folder, kept (default: a temporary one, removed)")
+    px4.add_argument("--px4-speed", type=float, metavar="FACTOR", help="PX4_SIM_SPEED_FACTOR: SIH's clock rate against the host's (default 1)")
     return parser
 
 
@@ -247,6 +248,7 @@ def _run_px4(args: argparse.Namespace) -> int:
     opts = px4_run.Px4RunOptions(
         build=args.px4, airframe=args.airframe or "sih", params=px4_run.parse_params(args.param), instance=args.instance,
         workdir=args.px4_workdir, truth_log=args.truth_log, duration_s=args.duration, sysid=args.sysid or 1,
+        speed_factor=args.px4_speed,
     )  # fmt: skip
     px4 = px4_run.prepare(opts)  # a Px4Error up to here is a bad option (exit 2); from here a failed start (1)
     try:

@@ -23,7 +23,7 @@ from sim_bridge.px4_sitl import Px4Error, Px4Sitl, airframe
 # sim-vehicle options that belong to the built-in simulator only (its physics, pushes, mocap, fleet)
 SIM_ONLY_OPTIONS = ("mavlink", "config", "scenario", "mocap", "hand", "qualisys", "natnet", "signing_key",
                     "json_stats", "scenario_on", "mocap_rate", "fleet_size")
-PX4_ONLY_OPTIONS = ("airframe", "param", "instance", "px4_workdir")
+PX4_ONLY_OPTIONS = ("airframe", "param", "instance", "px4_workdir", "px4_speed")
 
 
 @dataclass
@@ -35,6 +35,7 @@ class Px4RunOptions:
     workdir: str | None = None  # default: a temporary folder, removed afterwards
     truth_log: str | None = None
     duration_s: float | None = None
+    speed_factor: float | None = None  # PX4_SIM_SPEED_FACTOR (SIH: its clock's rate against the host's)
     sysid: int = 1  # MAV_SYS_ID; PX4 itself would take N + 1, so every instance looks like the usual vehicle 1
 
 
@@ -82,7 +83,9 @@ def prepare(opts: Px4RunOptions) -> Px4Sitl:
     if opts.truth_log and not frame.is_sih:
         raise Px4Error(f"--truth-log: airframe {frame.name} has no ground-truth link (SIH only)")
     params = {"MAV_SYS_ID": str(opts.sysid), **opts.params}
-    return Px4Sitl(opts.build, frame, params, opts.instance, opts.workdir)
+    if opts.speed_factor is not None and not opts.speed_factor > 0:
+        raise Px4Error(f"--px4-speed {opts.speed_factor}: expected a factor > 0")
+    return Px4Sitl(opts.build, frame, params, opts.instance, opts.workdir, speed_factor=opts.speed_factor)
 
 
 async def run(px4: Px4Sitl, opts: Px4RunOptions) -> int:

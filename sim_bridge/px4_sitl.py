@@ -2,8 +2,8 @@
 
 `Px4Sitl` is an async context manager: entering starts `bin/px4` in a fresh working folder with an
 instance number free on this machine, the airframe's environment and the parameters as
-`PX4_PARAM_<NAME>=value`, its console output in `px4.log` there, and returns once PX4 printed
-"Ready for takeoff!"; leaving stops it (SIGTERM to its process group, SIGKILL after
+`PX4_PARAM_<NAME>=value` (BENCH_PARAMS, FAILSAFE_PARAMS, then the caller's), its console output
+in `px4.log` there, and returns once PX4 printed "Ready for takeoff!"; leaving stops it (SIGTERM to its process group, SIGKILL after
 `stop_timeout_s`). An atexit hook and PR_SET_PDEATHSIG stop it as well when the caller forgets
 or dies, so a test or a Ctrl-C never leaves a PX4 running. Ports follow from the instance N
 (`Px4Ports`, PX4's `etc/init.d-posix/px4-rc.mavlink`). Nothing here depends on groundstation/.
@@ -16,6 +16,7 @@ import atexit
 import ctypes
 import fcntl
 import os
+import select
 import shutil
 import signal
 import socket
@@ -34,6 +35,7 @@ MAX_INSTANCE = 9  # from 10 on, PX4 sends every offboard link to the same port 1
 PX4_LOCK = "/tmp/px4_lock-{n}"  # PX4's own lock (platforms/posix/src/px4/common/main.cpp), held while it runs
 LAUNCH_LOCK = "/tmp/px4-sitl-launcher-{n}.lock"  # ours: two launchers never pick the same instance
 PR_SET_PDEATHSIG = 1
+QUIET_LISTEN_S = 0.3  # a simulator streams ~100 datagrams a second: silence this long means nobody
 _FLOCK = "hhqqi4x"  # struct flock on 64-bit Linux: type, whence, start, len, pid (32 bytes)
 
 # what lets PX4 arm on a bench: no RC, no GNSS needed, no battery or ESC checks, no RC/datalink failsafe
@@ -41,6 +43,11 @@ BENCH_PARAMS: dict[str, float] = {
     "COM_ARM_WO_GPS": 2, "COM_RC_IN_MODE": 4, "COM_RCL_EXCEPT": 4, "NAV_RCL_ACT": 0, "NAV_DLL_ACT": 0,
     "CBRK_SUPPLY_CHK": 894281, "COM_ARM_CHK_ESCS": 0,
 }
+# Offboard loss lands (4), as the ground station's link-loss failsafe expects. PX4's default (0,
+# position mode) needs RC and otherwise falls back to NAV_RCL_ACT, which the bench set disables:
+# the action is then none, PX4 stays in OFFBOARD on its last body-rate setpoint and SIH tumbled
+# to the ground, still armed (commander/failsafe/failsafe.cpp, fromOffboardLossActParam).
+FAILSAFE_PARAMS: dict[str, float] = {"COM_OBL_RC_ACT": 4}
 
 
 class Px4Error(RuntimeError):
@@ -164,6 +171,25 @@ def _udp_free(port: int) -> bool:
     return True
 
 
+def _udp_quiet(ports: tuple[int, ...], listen_s: float = QUIET_LISTEN_S) -> bool:
+    """Whether nothing arrives on these ports for `listen_s`: a simulated vehicle already sending to
+    14540 + N (sim-vehicle's default port is PX4's 14540) would reach the ground station flying
+    this PX4 as a second vehicle with the same sysid."""
+    socks = []
+    try:
+        for port in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("127.0.0.1", port))
+        readable, _, _ = select.select(socks, [], [], listen_s)
+        return not readable
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
 def _reserve(n: int) -> int | None:
     """Our launch lock on instance n (an fd, held until PX4 is stopped), or None if n is taken."""
     fd = os.open(LAUNCH_LOCK.format(n=n), os.O_RDWR | os.O_CREAT, 0o666)
@@ -172,8 +198,10 @@ def _reserve(n: int) -> int | None:
     except BlockingIOError:
         os.close(fd)
         return None
-    if _px4_lock_held(n) or not all(_udp_free(p) for p in Px4Ports(n).udp_ports_used()):
-        os.close(fd)  # a PX4 started by hand, or someone listening on its ports
+    ports = Px4Ports(n)
+    if _px4_lock_held(n) or not all(_udp_free(p) for p in ports.udp_ports_used()) \
+            or not _udp_quiet((ports.offboard_udp, ports.display_udp)):
+        os.close(fd)  # a PX4 started by hand, someone listening on its ports or sending to them
         return None
     return fd
 
@@ -202,16 +230,18 @@ class Px4Sitl:
     def __init__(self, build: str | os.PathLike | None = None, frame: Airframe | str = "sih",
                  params: dict[str, float | int | str] | None = None, instance: int | None = None,
                  workdir: str | os.PathLike | None = None, ready_timeout_s: float = 60.0,
-                 stop_timeout_s: float = 5.0):
+                 stop_timeout_s: float = 5.0, speed_factor: float | None = None):
         self.build = find_build(build)
         self.airframe = airframe(frame) if isinstance(frame, str) else frame
-        self.params = {**BENCH_PARAMS, **(params or {})}
+        self.params = {**BENCH_PARAMS, **FAILSAFE_PARAMS, **(params or {})}
         self._asked_instance = instance
         self._own_workdir = workdir is None  # a temporary folder is removed at stop (kept if PX4 failed); a given one is kept
         self._failed = False
         self._workdir_arg = workdir
         self.ready_timeout_s = ready_timeout_s
         self.stop_timeout_s = stop_timeout_s
+        # PX4_SIM_SPEED_FACTOR: SIH's wall-clock interval per 4 ms step is 4 ms / factor (sih.cpp)
+        self.speed_factor = speed_factor
         self.ports: Px4Ports | None = None
         self.workdir: Path | None = None
         self.proc: subprocess.Popen | None = None
@@ -236,6 +266,8 @@ class Px4Sitl:
                 raise Px4Error(f"PX4 working folder {self.workdir} is not empty")
         env = {k: v for k, v in os.environ.items() if not k.startswith("PX4_")}  # only what this run says
         env.update(self.airframe.environment())
+        if self.speed_factor is not None:
+            env["PX4_SIM_SPEED_FACTOR"] = repr(float(self.speed_factor))
         env.update({f"PX4_PARAM_{name}": str(value) for name, value in self.params.items()})
         etc = self.build / "etc"
         cmd = [str(self.build / "bin" / "px4"), "-d", "-i", str(self.ports.instance), "-w", str(self.workdir),
