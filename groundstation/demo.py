@@ -2,6 +2,9 @@
 
 The two processes talk only over UDP, MAVLink 2 for the vehicle link and the simulated mocap
 stream for the pose, exactly as the daemon would talk to PX4 SITL and a mocap system.
+With `--px4 [DIR]` the vehicle is PX4 SITL's SIH quadrotor instead (`sim-vehicle --px4`, docs/px4.md):
+it flies on PX4's own estimate (`--mocap vehicle`), hovers for PX4_HOVER_S (SIH takes no pushes)
+and the report is measured against SIH's ground truth.
 """
 
 from __future__ import annotations
@@ -22,11 +25,14 @@ SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 SETTLE_AFTER_SCENARIO_S = 6.0
 TAKEOFF_ALLOWANCE_S = 8.0  # take-off, calibration and settling before the scenario clock matters
 TRUTH_AFTER_LANDING_S = 0.5  # let the simulator log the disarmed vehicle before it is stopped
+PX4_HOVER_S = 30.0  # --px4: the hold the flight is measured on
+PX4_READY_TIMEOUT_S = 90.0  # PX4 boots in ~5 s; a busy 2-core machine takes longer
+SIM_STOP_TIMEOUT_S = 10.0  # sim-vehicle --px4 stops PX4 (SIGTERM, then SIGKILL after 5 s) before it exits
 
 
 @dataclass
 class DemoOptions:
-    scenario: str = "fig4"
+    scenario: str | None = None  # default: fig4 (none with px4)
     report_path: str | None = None
     mavlink_port: int = 14540
     mocap_port: int = 15010
@@ -39,6 +45,7 @@ class DemoOptions:
     hand_port: int | None = None  # TUI: the simulated vehicle's hand port for the push keys (default: a free one)
     vehicles: int = 1  # a simulated fleet: vehicle k has sysid k, body quad<k>, ports + k − 1
     stagger_s: float = 2.0  # with a fleet: vehicle k feels the scenario's pushes (k − 1) · stagger_s later
+    px4: str | None = None  # PX4 SITL (SIH) from this build folder instead ("" = $PX4_BUILD_DIR)
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -98,15 +105,24 @@ def _demo_mocap(opts: DemoOptions) -> dict:
     return keys
 
 
-async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
-    path = scenario_path(opts.scenario)
-    fleet = opts.vehicles > 1
-    if fleet and opts.mocap not in ("sim", "vehicle"):
-        raise ConfigError(f"--vehicles {opts.vehicles} with --mocap {opts.mocap}: a fleet demo flies on the sim or vehicle stream")
-    gs_cfg = cfg.replace("link", url=f"udpin:127.0.0.1:{opts.mavlink_port}").with_fleet(opts.vehicles)
-    out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
+def _check_px4(cfg: Config, opts: DemoOptions) -> None:
+    """ConfigError for what a PX4 SIH demo cannot do."""
+    if opts.scenario is not None:
+        raise ConfigError("--scenario with --px4: PX4 SIH takes no external force, so there are no pushes")
+    if opts.mocap != "vehicle":
+        raise ConfigError(f"--mocap {opts.mocap} with --px4: PX4 SITL serves no mocap stream, fly on --mocap vehicle")
+    if opts.vehicles != 1:
+        raise ConfigError("--vehicles with --px4: one PX4 at a time")
+    if opts.sim_config or cfg.link.signing_key_file:
+        raise ConfigError("--sim-config / signing with --px4: they configure the built-in simulated vehicle")
+
+
+def _sim_commands(cfg: Config, opts: DemoOptions, path: Path | None, out: Path) -> list[list[str]]:
+    """The `sim-vehicle` command line(s) of this demo (a fleet may need several processes)."""
     truth = out / "truth.csv"
+    if opts.px4 is not None:
+        return [[sys.executable, "-m", "sim_bridge.cli", "--px4", opts.px4, "--truth-log", str(truth),
+                 "--px4-workdir", str(out / "px4"), "--sysid", str(cfg.vehicle.sysid)]]
     cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{opts.mavlink_port}",
            "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path), "--truth-log", str(truth),
            "--sysid", str(cfg.vehicle.sysid)]
@@ -114,26 +130,58 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
         cmd += ["--config", opts.sim_config]
     if cfg.link.signing_key_file:  # the vehicle signs with the same key
         cmd += ["--signing-key", cfg.link.signing_key_file]
-    if fleet:
+    if opts.vehicles > 1:
         cmd += ["--stagger", str(opts.stagger_s)]
-    cmd += _sim_pose_server(opts)
+    return sim_fleet_commands(cmd + _sim_pose_server(opts), opts.vehicles)
+
+
+def _mavlink_port(ready_line: str, default: int) -> int:
+    """The port the vehicle sends to, from its ready line (`mavlink=udpout:HOST:PORT`)."""
+    for word in ready_line.split():
+        if word.startswith("mavlink=udpout:"):
+            return int(word.rsplit(":", 1)[1].partition("(")[0])
+    return default
+
+
+async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
+    if opts.px4 is not None:
+        _check_px4(cfg, opts)
+        path = None
+    else:
+        path = scenario_path(opts.scenario or "fig4")
+    fleet = opts.vehicles > 1
+    if fleet and opts.mocap not in ("sim", "vehicle"):
+        raise ConfigError(f"--vehicles {opts.vehicles} with --mocap {opts.mocap}: a fleet demo flies on the sim or vehicle stream")
+    out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    truth = out / "truth.csv"
+    commands = _sim_commands(cfg, opts, path, out)
     use_tui = (not fleet and not opts.headless and not opts.json_status and sys.stdout.isatty()
                and sys.stderr.isatty())
-    if use_tui:
+    hand = None
+    if use_tui and opts.px4 is None:  # the push keys: the built-in simulator's hand port
         from groundstation.tui.simproc import free_udp_port
 
         hand = f"127.0.0.1:{opts.hand_port or free_udp_port()}"
-        cmd += ["--hand", hand]
+        commands[0] += ["--hand", hand]
     sims = []
+    mavlink_port = opts.mavlink_port
     try:
-        for sim_cmd in sim_fleet_commands(cmd, opts.vehicles):
+        for sim_cmd in commands:
             sims.append(await asyncio.create_subprocess_exec(*sim_cmd, stdout=asyncio.subprocess.PIPE))
-            ready = await asyncio.wait_for(sims[-1].stdout.readline(), 20.0)
-            if not ready.startswith(b"sim-vehicle ready"):
-                raise ConfigError(f"simulated vehicle did not start: {ready.decode().strip()}")
-            print(ready.decode().strip(), file=sys.stderr, flush=True)
-        duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
-                                       + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S)
+            ready = (await asyncio.wait_for(sims[-1].stdout.readline(), PX4_READY_TIMEOUT_S if opts.px4 is not None
+                                            else 20.0)).decode().strip()
+            if not ready.startswith("sim-vehicle ready"):
+                raise ConfigError(f"simulated vehicle did not start{': ' + ready if ready else ''}")
+            print(ready, file=sys.stderr, flush=True)
+            if len(sims) == 1:
+                mavlink_port = _mavlink_port(ready, opts.mavlink_port)
+        if opts.px4 is not None:
+            duration = opts.duration_s or PX4_HOVER_S + TAKEOFF_ALLOWANCE_S
+        else:
+            duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
+                                           + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S)
+        gs_cfg = cfg.replace("link", url=f"udpin:127.0.0.1:{mavlink_port}").with_fleet(opts.vehicles)
         cfg = gs_cfg.replace("mocap", **_demo_mocap(opts)).replace("log", dir=str(out))
         dopts = daemon.DaemonOptions(vehicle_url=None, link=opts.link,
                                      duration_s=duration, json_status=opts.json_status, log_stem="flight")
@@ -141,8 +189,8 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
             from groundstation.tui import app as tui
 
             code = await tui.run(cfg, tui.TuiOptions(
-                vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}", link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
-                log_stem="flight", subtitle=f"demo, scenario {path.stem}"))
+                vehicle_url=f"udpin:127.0.0.1:{mavlink_port}", link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
+                log_stem="flight", subtitle=f"demo, scenario {path.stem}" if path else "demo, PX4 SIH"))
         else:
             code = await daemon.run(cfg, dopts)
     finally:
@@ -152,9 +200,9 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
                 sim.send_signal(signal.SIGINT)
         for sim in sims:
             try:
-                await asyncio.wait_for(sim.wait(), 5.0)
+                await asyncio.wait_for(sim.wait(), SIM_STOP_TIMEOUT_S)
             except asyncio.TimeoutError:
-                sim.kill()
+                sim.kill()  # with --px4 its PX4 gets SIGTERM from the kernel (px4_sitl: PDEATHSIG)
     if fleet:
         reports = [{"sysid": c.vehicle.sysid, **report.evaluate(out / f"flight-v{c.vehicle.sysid}.csv",
                                                                  out / f"truth_{k}.csv", path, c)}
