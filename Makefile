@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+PX4_TESTS ?= tests_px4
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-px4 bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,6 +18,13 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile $(ARGS)
+
+# PX4 SITL for real (tests_px4/, never part of `make test`): PX4_BUILD_DIR names a PX4 build folder.
+# Not under nice: the ground station is a 100 Hz loop, and at nice 10 on a busy machine it stalled
+# 100-150 ms (its mocap-loss failsafe fired); PX4 runs SCHED_FIFO whatever nice says.
+test-px4: $(STAMP)
+	$(if $(PX4_BUILD_DIR),,$(error test-px4: PX4_BUILD_DIR is not set (a PX4 SITL build folder: PX4-Autopilot/build/px4_sitl_default, docs/px4.md)))
+	PX4_BUILD_DIR="$(PX4_BUILD_DIR)" $(PY) -m pytest $(PX4_TESTS) -q -n 0 --basetemp=logs/tests_px4 $(ARGS)
 
 bench: $(STAMP)
 	$(VENV)/bin/groundstation bench $(ARGS)

@@ -102,13 +102,14 @@ class UdpRelay:
     """A loopback UDP relay between the simulated vehicle and the ground station that a test can
     cut (a lost link / lost mocap) or use to alter what passes (faults injected by the test).
 
-    The vehicle side sends to `listen_port`; datagrams go on to `target_port`, and replies coming
-    back on that socket return to whoever sent last on the vehicle side."""
+    The vehicle side sends to `listen_port` (a free one unless given: PX4 SITL sends to a fixed
+    port); datagrams go on to `target_port`, and replies coming back on that socket return to
+    whoever sent last on the vehicle side."""
 
-    def __init__(self, target_port: int):
+    def __init__(self, target_port: int, listen_port: int | None = None):
         import threading
 
-        self.listen_port = free_udp_port()
+        self.listen_port = listen_port or free_udp_port()
         self.target = ("127.0.0.1", target_port)
         self.passing = True
         self.alter = None  # callable(bytes) -> bytes | None, applied to vehicle-side datagrams
