@@ -1,0 +1,91 @@
+"""`sim-vehicle --px4` and `groundstation demo --px4` without a PX4: every wrong build folder or
+option is one line and exit 2, before anything starts (the real PX4 runs are tests_px4/)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sim_bridge.px4_sitl import AIRFRAMES, Px4Error, Px4Ports, airframe, find_build
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def run(*args: str, env_build: str | None = None) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "PX4_BUILD_DIR"}
+    if env_build is not None:
+        env["PX4_BUILD_DIR"] = env_build
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=REPO, env=env, timeout=60)
+
+
+def one_line_error(r: subprocess.CompletedProcess, prog: str, text: str) -> None:
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{prog}: error: ") and text in lines[0], r.stderr
+
+
+def fake_build(root: Path) -> Path:
+    """The layout find_build checks (bin/px4 executable, etc/init.d-posix/rcS)."""
+    (root / "bin").mkdir(parents=True)
+    (root / "bin" / "px4").write_text("")
+    (root / "bin" / "px4").chmod(0o755)
+    (root / "etc" / "init.d-posix").mkdir(parents=True)
+    (root / "etc" / "init.d-posix" / "rcS").write_text("")
+    return root
+
+
+@pytest.mark.parametrize("argv, env_build, text", [
+    (["--px4"], None, "no PX4 build given: pass --px4 DIR or set PX4_BUILD_DIR"),
+    (["--px4"], "", "no PX4 build given"),
+    (["--px4", "/nonexistent/px4"], None, "PX4 build folder /nonexistent/px4 does not exist"),
+    (["--px4", "/nonexistent/px4", "--scenario", "fig4"], None, "--scenario is an option of the built-in simulator"),
+    (["--px4", "/nonexistent/px4", "--count", "2"], None, "with --px4, PX4 SITL is the vehicle"),
+    (["--airframe", "sih"], None, "--airframe needs --px4"),
+    (["--param", "COM_OF_LOSS_T=0.3"], None, "--param needs --px4"),
+    (["--px4", "/nonexistent/px4", "--param", "COM_OF_LOSS_T"], None, "expected NAME=VALUE"),
+    (["--px4", "/nonexistent/px4", "--airframe", "nope"], None, "airframe 'nope': expected one of sih, none_iris"),
+    (["--px4", "/nonexistent/px4", "--px4-speed", "0"], None, "expected a factor > 0"),
+])
+def test_sim_vehicle_px4_errors_are_one_line(argv, env_build, text):
+    one_line_error(run("-m", "sim_bridge.cli", *argv, env_build=env_build), "sim-vehicle", text)
+
+
+def test_a_folder_without_px4_is_not_a_build(tmp_path):
+    one_line_error(run("-m", "sim_bridge.cli", "--px4", str(tmp_path)), "sim-vehicle", "is not a PX4 SITL build")
+    one_line_error(run("-m", "sim_bridge.cli", "--px4", env_build=str(tmp_path)), "sim-vehicle", "make px4_sitl_default")
+
+
+def test_find_build_takes_the_path_then_the_environment(tmp_path, monkeypatch):
+    build = fake_build(tmp_path / "build" / "px4_sitl_default")
+    monkeypatch.setenv("PX4_BUILD_DIR", str(build))
+    assert find_build() == build.resolve()
+    assert find_build(str(build)) == build.resolve()
+    with pytest.raises(Px4Error, match="is not a PX4 SITL build"):
+        find_build(tmp_path)
+
+
+@pytest.mark.parametrize("argv, text", [
+    (["--scenario", "fig4"], "PX4 SIH takes no external force"),
+    (["--mocap", "sim"], "fly on --mocap vehicle"),
+    (["--vehicles", "2"], "one PX4 at a time"),
+])
+def test_demo_px4_refuses_what_sih_cannot_do(argv, text):
+    one_line_error(run("-m", "groundstation.cli", "demo", "--px4", "/nonexistent/px4", "--headless", *argv),
+                   "groundstation", text)
+
+
+def test_airframes_and_ports():
+    assert airframe("sih") is AIRFRAMES["sih"] and airframe("sih").is_sih
+    assert airframe("sih").environment() == {"PX4_SIM_MODEL": "sihsim_quadx", "PX4_SYS_AUTOSTART": "10040",
+                                             "PX4_SIMULATOR": "sihsim"}
+    assert airframe("none_iris").environment() == {"PX4_SIM_MODEL": "none_iris", "PX4_SYS_AUTOSTART": "10016"}
+    custom = airframe("gz_x500:4001:gz")
+    assert (custom.sim_model, custom.autostart, custom.simulator, custom.is_sih) == ("gz_x500", 4001, "gz", False)
+    with pytest.raises(Px4Error, match="MODEL:AUTOSTART"):
+        airframe("x500:four")
+    p = Px4Ports(3)
+    assert (p.offboard_udp, p.offboard_local_udp, p.gcs_udp, p.display_udp, p.simulator_tcp) == (14543, 14583, 14550, 19413, 4563)
