@@ -64,9 +64,9 @@ def _parser() -> argparse.ArgumentParser:
         "--px4", nargs="?", const="", metavar="DIR",
         help="run PX4 SITL from this build folder (PX4-Autopilot/build/px4_sitl_default; without DIR: $PX4_BUILD_DIR)",
     )  # fmt: skip
-    px4.add_argument("--airframe", metavar="NAME", help="sih (default), none_iris, or MODEL:AUTOSTART[:SIMULATOR]")
-    px4.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a PX4 parameter (repeatable)")
-    px4.add_argument("--instance", type=int, metavar="N", help="PX4 instance number 0..9 (default: the first free one)")
+    px4.add_argument("--px4-airframe", metavar="NAME", help="PX4's airframe: sih (default), none_iris, or MODEL:AUTOSTART[:SIMULATOR]")
+    px4.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE", help="a PX4 parameter (repeatable)")
+    px4.add_argument("--px4-instance", type=int, metavar="N", help="PX4 instance number 0..9 (default: the first free one)")
     px4.add_argument("--px4-workdir", metavar="DIR", help="PX4's working folder, kept (default: a temporary one, removed)")
     px4.add_argument("--px4-speed", type=float, metavar="FACTOR", help="PX4_SIM_SPEED_FACTOR: SIH's clock rate against the host's (default 1)")
     return parser
@@ -246,7 +246,8 @@ def _run_px4(args: argparse.Namespace) -> int:
     from sim_bridge.px4_sitl import Px4Error
 
     opts = px4_run.Px4RunOptions(
-        build=args.px4, airframe=args.airframe or "sih", params=px4_run.parse_params(args.param), instance=args.instance,
+        build=args.px4, airframe=args.px4_airframe or "sih", params=px4_run.parse_params(args.px4_param),
+        instance=args.px4_instance,
         workdir=args.px4_workdir, truth_log=args.truth_log, duration_s=args.duration, sysid=args.sysid or 1,
         speed_factor=args.px4_speed,
     )  # fmt: skip

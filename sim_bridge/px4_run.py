@@ -2,7 +2,7 @@
 
 Prints one line on stdout once PX4 is ready, as the built-in simulated vehicle does:
 
-  sim-vehicle ready: px4=DIR airframe=sih instance=N mavlink=udpout:127.0.0.1:14540+N sysid=1
+  sim-vehicle ready: px4=DIR px4-airframe=sih instance=N mavlink=udpout:127.0.0.1:14540+N sysid=1
     gcs=udp://127.0.0.1:14550 display=udp://127.0.0.1:19410+N workdir=DIR log=FILE [truth-log=FILE]
 
 `mavlink=` is where PX4's offboard link sends (a ground station listens there with
@@ -23,7 +23,7 @@ from sim_bridge.px4_sitl import Px4Error, Px4Sitl, airframe
 # sim-vehicle options that belong to the built-in simulator only (its physics, pushes, mocap, fleet)
 SIM_ONLY_OPTIONS = ("mavlink", "config", "scenario", "mocap", "hand", "qualisys", "natnet", "signing_key",
                     "json_stats", "scenario_on", "mocap_rate", "fleet_size")
-PX4_ONLY_OPTIONS = ("airframe", "param", "instance", "px4_workdir", "px4_speed")
+PX4_ONLY_OPTIONS = ("px4_airframe", "px4_param", "px4_instance", "px4_workdir", "px4_speed")
 
 
 @dataclass
@@ -40,12 +40,12 @@ class Px4RunOptions:
 
 
 def parse_params(items: list[str]) -> dict[str, str]:
-    """NAME=VALUE items (from --param) as a dict; Px4Error naming a malformed one."""
+    """NAME=VALUE items (from --px4-param) as a dict; Px4Error naming a malformed one."""
     params = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or not name.isidentifier() or not value:
-            raise Px4Error(f"--param {item!r}: expected NAME=VALUE, e.g. COM_OF_LOSS_T=1.0")
+            raise Px4Error(f"--px4-param {item!r}: expected NAME=VALUE, e.g. COM_OF_LOSS_T=1.0")
         params[name.upper()] = value
     return params
 
@@ -67,7 +67,7 @@ def check_options(args, defaults) -> None:
 
 def ready_line(px4: Px4Sitl, sysid: int, truth_log: str | None) -> str:
     p = px4.ports
-    line = (f"sim-vehicle ready: px4={px4.build} airframe={px4.airframe.name} instance={p.instance} "
+    line = (f"sim-vehicle ready: px4={px4.build} px4-airframe={px4.airframe.name} instance={p.instance} "
             f"mavlink=udpout:127.0.0.1:{p.offboard_udp} sysid={sysid} gcs=udp://127.0.0.1:{p.gcs_udp}")
     if px4.airframe.is_sih:
         line += f" display=udp://127.0.0.1:{p.display_udp}"

@@ -305,6 +305,8 @@ class Px4Sitl:
                 problem = f"PX4 exited with code {self.proc.returncode} before it was ready: {_last_line(text)}"
             elif time.monotonic() > deadline:
                 problem = f"PX4 not ready after {self.ready_timeout_s:.0f} s: {_last_line(text)}"
+                if not self.airframe.is_sih:
+                    problem += f" (airframe {self.airframe.name} waits for its simulator on TCP {self.ports.simulator_tcp})"
             else:
                 await asyncio.sleep(0.1)
         self._failed = True  # its working folder stays, for the log

@@ -101,7 +101,7 @@ class Px4Procs:
         cmd = [sys.executable, "-m", "sim_bridge.cli", "--px4", "--truth-log", str(self.truth),
                "--px4-workdir", str(self.workdir)]
         for p in params:
-            cmd += ["--param", p]
+            cmd += ["--px4-param", p]
         if speed is not None:
             cmd += ["--px4-speed", str(speed)]
         self.sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)

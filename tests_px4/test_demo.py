@@ -20,7 +20,7 @@ def test_demo_flies_px4_sih_and_reports_against_its_ground_truth(tmp_path):
                         "--report", str(report), "--set", f"log.dir='{tmp_path}'"],
                        capture_output=True, text=True, cwd=REPO, timeout=240)
     assert r.returncode == 0, r.stderr
-    assert "sim-vehicle ready: px4=" in r.stderr and "airframe=sih" in r.stderr
+    assert "sim-vehicle ready: px4=" in r.stderr and "px4-airframe=sih" in r.stderr
     (out,) = tmp_path.glob("demo-*")
     assert pgrep_px4(out / "px4") == []
     assert "Ready for takeoff!" in (out / "px4" / "px4.log").read_text()

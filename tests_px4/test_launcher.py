@@ -91,7 +91,7 @@ async def test_a_busy_instance_is_refused_in_one_line_and_a_free_one_picked():
 
 
 def test_unknown_parameter_is_a_start_error_naming_it(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "sim_bridge.cli", "--px4", "--param", "NO_SUCH_PARAM=1",
+    r = subprocess.run([sys.executable, "-m", "sim_bridge.cli", "--px4", "--px4-param", "NO_SUCH_PARAM=1",
                         "--px4-workdir", str(tmp_path / "px4")], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert r.returncode == 1 and r.stdout == ""
     assert r.stderr.strip().splitlines() == [r.stderr.strip()]  # one line

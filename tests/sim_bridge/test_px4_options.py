@@ -44,10 +44,10 @@ def fake_build(root: Path) -> Path:
     (["--px4", "/nonexistent/px4"], None, "PX4 build folder /nonexistent/px4 does not exist"),
     (["--px4", "/nonexistent/px4", "--scenario", "fig4"], None, "--scenario is an option of the built-in simulator"),
     (["--px4", "/nonexistent/px4", "--count", "2"], None, "with --px4, PX4 SITL is the vehicle"),
-    (["--airframe", "sih"], None, "--airframe needs --px4"),
-    (["--param", "COM_OF_LOSS_T=0.3"], None, "--param needs --px4"),
-    (["--px4", "/nonexistent/px4", "--param", "COM_OF_LOSS_T"], None, "expected NAME=VALUE"),
-    (["--px4", "/nonexistent/px4", "--airframe", "nope"], None, "airframe 'nope': expected one of sih, none_iris"),
+    (["--px4-airframe", "sih"], None, "--px4-airframe needs --px4"),
+    (["--px4-param", "COM_OF_LOSS_T=0.3"], None, "--px4-param needs --px4"),
+    (["--px4", "/nonexistent/px4", "--px4-param", "COM_OF_LOSS_T"], None, "expected NAME=VALUE"),
+    (["--px4", "/nonexistent/px4", "--px4-airframe", "nope"], None, "airframe 'nope': expected one of sih, none_iris"),
     (["--px4", "/nonexistent/px4", "--px4-speed", "0"], None, "expected a factor > 0"),
 ])
 def test_sim_vehicle_px4_errors_are_one_line(argv, env_build, text):
