@@ -44,6 +44,9 @@ HIL_STATE_QUATERNION, EXTENDED_SYS_STATE = 115, 245
 LANDED_STATE_HZ = 10.0
 REQUEST_RETRY_S = 0.5
 GCS_SYSID, GCS_COMPID = 255, 190
+# SIH's display link tells neither its drag force nor its rotor speeds: unknown in the truth log
+_UNKNOWN_DRAG = (math.nan, math.nan, math.nan)
+_UNKNOWN_ROTORS = (math.nan, math.nan, math.nan, math.nan)
 
 
 class Px4TruthRecorder(asyncio.DatagramProtocol):
@@ -67,6 +70,7 @@ class Px4TruthRecorder(asyncio.DatagramProtocol):
         self._velocities: deque[tuple[float, tuple[float, float, float]]] = deque()
         self._px4_time_s = math.nan
         self._motors = 0.0
+        self._escs = (0.0, 0.0, 0.0, 0.0)  # PX4's motor outputs, its order
         self._armed = 0
         self._custom_mode = 0
         self._landed_state = 0
@@ -119,7 +123,8 @@ class Px4TruthRecorder(asyncio.DatagramProtocol):
                 self._on_state(msg, arrival_s)
             elif kind == "HIL_ACTUATOR_CONTROLS":
                 self._px4_time_s = msg.time_usec * 1e-6
-                self._motors = sum(msg.controls[:4]) / 4.0
+                self._escs = tuple(msg.controls[:4])
+                self._motors = sum(self._escs) / 4.0
                 self._armed = int(bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
             elif kind == "HEARTBEAT":
                 self._custom_mode = msg.custom_mode
@@ -145,6 +150,7 @@ class Px4TruthRecorder(asyncio.DatagramProtocol):
         sign = -1.0 if q[0] < 0 else 1.0  # q and -q are the same rotation
         row = (self._px4_time_s, *position, *velocity, *accel, *(sign * c for c in q),
                msg.rollspeed, msg.pitchspeed, msg.yawspeed, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+               *_UNKNOWN_DRAG, *self._escs, *_UNKNOWN_ROTORS,
                self._motors, self._armed, self._custom_mode, self._landed_state)
         self._log.write_at(arrival_s, row)
         self.rows_written += 1
