@@ -22,8 +22,9 @@ class ConfigError(ValueError):
     """A configuration problem, described in one line that names the key."""
 
 
-def _range(lo: float | None = None, hi: float | None = None, *, open_lo: bool = False):
-    return field(metadata={"lo": lo, "hi": hi, "open_lo": open_lo})
+def _range(lo: float | None = None, hi: float | None = None, *, open_lo: bool = False, one_for_all: bool = False):
+    """Range metadata; `one_for_all`: a Vec3 key that also takes one number for all three axes."""
+    return field(metadata={"lo": lo, "hi": hi, "open_lo": open_lo, "one_for_all": one_for_all})
 
 
 Vec3 = tuple[float, float, float]
@@ -37,7 +38,8 @@ class VehicleConfig:
     inertia_kg_m2: Vec3 = _range(0.0, 10.0, open_lo=True)
     hover_thrust: float = _range(0.05, 0.95)
     motor_time_constant_s: float = _range(0.0, 1.0, open_lo=True)
-    rate_time_constant_s: float = _range(0.0, 1.0, open_lo=True)
+    rate_time_constant_s: Vec3 = _range(0.0, 1.0, open_lo=True, one_for_all=True)  # T2 per body FRD axis
+    drag_ns_per_m: Vec3 = _range(0.0, 100.0)  # the vehicle's own linear drag per world NED axis
 
 
 @dataclass(frozen=True)
@@ -366,6 +368,8 @@ def _check(value: Any, kind: Any, meta: dict, where: str) -> Any:
     if kind is float:
         return _check_float(value, meta, where)
     # Vec3
+    if meta.get("one_for_all") and isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value] * 3
     if not isinstance(value, (list, tuple)) or len(value) != 3:
         raise ConfigError(f"{where} = {value!r}: expected a list of 3 numbers (x, y, z)")
     return tuple(_check_float(v, meta, where) for v in value)

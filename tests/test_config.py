@@ -50,6 +50,19 @@ def test_set_overrides_parse_values():
     assert cfg.admittance.mass_kg == (0.3, 0.3, 0.3)
 
 
+def test_rate_time_constant_is_per_axis_and_an_old_single_number_means_all_three(tmp_path):
+    assert config.load(overrides=["vehicle.rate_time_constant_s=[0.04, 0.05, 0.2]"]).vehicle.rate_time_constant_s == (0.04, 0.05, 0.2)
+    f = tmp_path / "old.toml"
+    f.write_text("[vehicle]\nrate_time_constant_s = 0.06\n")
+    assert config.load(f).vehicle.rate_time_constant_s == (0.06, 0.06, 0.06)
+    with pytest.raises(config.ConfigError, match="rate_time_constant_s"):
+        config.load(overrides=["vehicle.rate_time_constant_s=0"])
+    with pytest.raises(config.ConfigError, match=r"\[vehicle\] drag_ns_per_m"):
+        config.load(overrides=["vehicle.drag_ns_per_m=[0.3, 0.3, -0.1]"])
+    with pytest.raises(config.ConfigError, match="3 numbers"):  # only T2 takes one number for all axes
+        config.load(overrides=["vehicle.drag_ns_per_m=0.3"])
+
+
 def test_cli_malformed_config_exits_nonzero_with_one_line_and_nothing_flies(tmp_path):
     f = tmp_path / "bad.toml"
     f.write_text("[admittance]\ndamping_ns_per_m = [0.5, 0.5, -2]\n")

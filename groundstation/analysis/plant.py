@@ -72,7 +72,7 @@ def _pitch_plant(cfg: Config) -> Plant:
     """Eq. (4)-(8) in the form (9); T1 from (6), T2 from the rate loop (7)."""
     v, e = cfg.vehicle, cfg.estimator
     inertia = v.inertia_kg_m2[PITCH_INDEX]
-    t1, t2 = v.motor_time_constant_s, v.rate_time_constant_s
+    t1, t2 = v.motor_time_constant_s, v.rate_time_constant_s[PITCH_INDEX]
     A = np.zeros((5, 5))
     A[0, 1] = 1.0
     A[1, 2] = GRAVITY_M_S2  # (4)

@@ -63,6 +63,9 @@ class ErrorStateUKF(abc.ABC):
         """(x, P, innovation, NIS) after fusing z = h(x) + v, v ~ (0, R); P exactly symmetric
         (the Cholesky factorisation of the next predict reads one half)."""
 
+    def _params_changed(self) -> None:
+        """Hook: self._params was replaced (drop whatever was built from the old ones)."""
+
     # ---- the mean-only arithmetic: generic here, lean in ForceEstimator ---------------------
     def _process_noise(self, dt_s: float) -> np.ndarray:
         return model.process_noise(dt_s, self._cfg)
@@ -201,6 +204,25 @@ class ErrorStateUKF(abc.ABC):
         corrected, the part of f̂ it explained moves out of the force states without a transient."""
         self._require_initialized()
         self._x[FORCE] += np.asarray(delta_ned_n, float)
+
+    def set_drag(self, drag_ns_per_m) -> None:
+        """The vehicle's own linear drag per world NED axis (N·s/m, (3,) or one number; >= 0), from
+        the next predict on: v̇ = g e3 − c R e3 + (f − D v)/m, so that f̂ is the external force only.
+        Identified in flight; the state is kept (f̂ moves to the external force over the next steps)."""
+        self._params = self._params.with_drag(drag_ns_per_m)
+        self._params_changed()
+
+    def set_rate_time_constants(self, rate_time_constant_frd_s) -> None:
+        """The onboard rate loop's first-order time constants T2 per body FRD axis (s, (3,) or one
+        number; > 0), from the next predict on: ω̇ = (ω_cmd − ω)/T2 + I⁻¹τ per axis. Identified in
+        flight from commanded against measured body rates."""
+        self._params = self._params.with_rate_time_constants(rate_time_constant_frd_s)
+        self._params_changed()
+
+    @property
+    def params(self) -> model.ModelParams:
+        """The process model's parameters as they are now (read-only: use the setters)."""
+        return self._params
 
     def state(self) -> EstimatorState:
         self._require_initialized()

@@ -50,6 +50,11 @@ class ForceEstimator(ErrorStateUKF):
         self._meas_flat = (MEASURED[:, None] * N_STATE + MEASURED).ravel()  # P[M, M] in P.take
         self._rhs = np.empty((N_MEAS, N_STATE + 1))  # [P[M, :] | innovation]
 
+    def _params_changed(self) -> None:
+        # the propagator's and the look-ahead's dt terms hold drag and T2; Q does not depend on them
+        self._propagator.set_params(self._params)
+        self._mean_model = model.MeanModel(self._params)
+
     # ---- predict: the unscented transform of the process model ----------------------------
     def _noise_terms(self, dt_s):
         t = self._q_terms

@@ -1,12 +1,18 @@
-"""Process model, process noise and measurement function, batched over sigma points.
+"""Process model, process noise and measurement functions, batched over sigma points.
 
 Frames: position, velocity and force in world NED; rates, attitude error and torque in body FRD.
 Inputs are interval averages over one step: the mass-normalized collective thrust (m/s², along
 −body z) after the motor lag, and the commanded body rates (FRD).
+
+Translation: v̇ = g e3 − c R e3 + (f − D_drag v)/m, with D_drag the vehicle's own linear drag per
+world axis (N·s/m), so that f is the external force only. Rotation: the onboard rate loop is a
+first-order response per body axis, ω̇ = (ω_cmd − ω)/T2 + I⁻¹τ (T2 per FRD axis: PX4's yaw loop is
+much slower than roll and pitch).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -22,18 +28,61 @@ class ModelParams:
     mass_kg: float
     inertia_kg_m2: np.ndarray  # (3,) principal moments about body FRD x, y, z
     thrust_time_constant_s: float  # T1, motor lag
-    rate_time_constant_s: float  # T2, onboard rate loop
+    rate_time_constant_s: np.ndarray  # (3,) T2 per body FRD axis, the onboard rate loop
+    drag_ns_per_m: np.ndarray  # (3,) the vehicle's own linear drag per world NED axis (N·s/m)
 
     @classmethod
     def from_config(cls, vehicle: VehicleConfig) -> "ModelParams":
-        return cls(vehicle.mass_kg, np.asarray(vehicle.inertia_kg_m2, float),
-                   vehicle.motor_time_constant_s, vehicle.rate_time_constant_s)
+        return cls(vehicle.mass_kg, np.asarray(vehicle.inertia_kg_m2, float), vehicle.motor_time_constant_s,
+                   _triple(vehicle.rate_time_constant_s, "rate_time_constant_s", positive=True),
+                   _triple(vehicle.drag_ns_per_m, "drag_ns_per_m", positive=False))
+
+    def with_drag(self, drag_ns_per_m) -> "ModelParams":
+        return dataclasses.replace(self, drag_ns_per_m=_triple(drag_ns_per_m, "drag_ns_per_m", positive=False))
+
+    def with_rate_time_constants(self, rate_time_constant_frd_s) -> "ModelParams":
+        return dataclasses.replace(self, rate_time_constant_s=_triple(
+            rate_time_constant_frd_s, "rate_time_constant_s", positive=True))
+
+
+def _triple(values, name: str, positive: bool) -> np.ndarray:
+    """(3,) finite floats, each > 0 (positive) or >= 0; one number stands for all three axes."""
+    out = np.broadcast_to(np.asarray(values, float), (3,)).copy()
+    if not np.all(np.isfinite(out)) or np.any(out <= 0.0 if positive else out < 0.0):
+        raise ValueError(f"{name} = {out.tolist()}: expected 3 finite numbers {'>' if positive else '>='} 0")
+    return out
 
 
 def lag_factors(dt_s: float, tau_s: float) -> tuple[float, float]:
     """(e^(−dt/τ), (1 − e^(−dt/τ))·τ/dt): a first-order lag's decay over dt and its interval-mean gain."""
     # scalars: math is ~20x cheaper than numpy here; expm1 keeps the mean gain exact near dt → 0
     return math.exp(-dt_s / tau_s), -math.expm1(-dt_s / tau_s) * tau_s / dt_s
+
+
+def rate_lag_factors(dt_s: float, rate_time_constant_s) -> tuple[tuple, tuple]:
+    """lag_factors per body axis: ((decay x, y, z), (interval-mean gain x, y, z))."""
+    decay, gain = zip(*(lag_factors(dt_s, tau) for tau in rate_time_constant_s.tolist()))
+    return decay, gain
+
+
+def drag_factors(dt_s: float, drag_ns_per_m, mass_kg: float) -> tuple[tuple, tuple, tuple]:
+    """The exact step of v̇ = a − (D/m)·v with a held constant, per world axis:
+    v' = decay·v + φ1·a and p' = p + φ1·v + φ2·a, with decay = e^(−k dt), φ1 = (1 − decay)/k and
+    φ2 = (dt − φ1)/k, k = D/m. Returns ((decay), (φ1), (φ2)), 3 floats each; D = 0 gives exactly
+    (1, dt, dt²/2), today's constant-acceleration step."""
+    decay, phi1, phi2 = [], [], []
+    for drag in drag_ns_per_m.tolist():
+        x = drag / mass_kg * dt_s
+        if x < 1e-3:  # the series: (x + expm1(−x))/x² loses 2ε/x to cancellation (exact at x = 0)
+            g1 = 1.0 - x / 2.0 + x * x / 6.0 - x * x * x / 24.0
+            g2 = 0.5 - x / 6.0 + x * x / 24.0 - x * x * x / 120.0
+        else:
+            em = math.expm1(-x)
+            g1, g2 = -em / x, (x + em) / (x * x)
+        decay.append(math.exp(-x))
+        phi1.append(g1 * dt_s)
+        phi2.append(g2 * dt_s * dt_s)
+    return tuple(decay), tuple(phi1), tuple(phi2)
 
 
 def first_order(start, target, dt_s: float, tau_s: float):
@@ -44,11 +93,14 @@ def first_order(start, target, dt_s: float, tau_s: float):
 
 
 def rate_response(rates_frd_rad_s, torque_frd_nm, rates_cmd_frd_rad_s, dt_s, params: ModelParams):
-    """(rates at dt, interval-mean rates), both FRD rad/s, for the onboard rate loop (T2).
+    """(rates at dt, interval-mean rates), both FRD rad/s, for the onboard rate loop (T2 per axis).
 
-    An external torque shifts the loop's steady state: ω_ss = ω_cmd + T2·I⁻¹τ."""
-    steady = rates_cmd_frd_rad_s + params.rate_time_constant_s * torque_frd_nm / params.inertia_kg_m2
-    return first_order(rates_frd_rad_s, steady, dt_s, params.rate_time_constant_s)
+    An external torque shifts the loop's steady state: ω_ss = ω_cmd + T2·I⁻¹τ, per axis."""
+    t2 = params.rate_time_constant_s
+    steady = rates_cmd_frd_rad_s + t2 * torque_frd_nm / params.inertia_kg_m2
+    decay, gain = rate_lag_factors(dt_s, t2)
+    offset = rates_frd_rad_s - steady
+    return steady + offset * np.array(decay), steady + offset * np.array(gain)
 
 
 def reference_after(x_mean, q_ref, dt_s, rates_cmd_frd_rad_s, params: ModelParams) -> np.ndarray:
@@ -64,11 +116,13 @@ def propagate(x, dt_s, thrust_mean_m_s2, rates_cmd_frd_rad_s, q_ref, q_ref_next,
     # the thrust axis at mid-interval is its second-order-accurate average over a turning step
     q_mid = frames.quat_mul(frames.quat_mul(q_ref, frames.quat_exp(x[:, ATT])), half_turn)
     q_next = frames.quat_mul(q_mid, half_turn)
+    # the acceleration but for the vehicle's own drag, which the exact linear step below applies
     accel_ned = (frames.GRAVITY_M_S2 * frames.E3 - thrust_mean_m_s2 * frames.body_z_ned(q_mid)
                  + x[:, FORCE] / params.mass_kg)
+    decay, phi1, phi2 = (np.array(v) for v in drag_factors(dt_s, params.drag_ns_per_m, params.mass_kg))
     out = np.empty_like(x)
-    out[:, POS] = x[:, POS] + x[:, VEL] * dt_s + 0.5 * dt_s**2 * accel_ned
-    out[:, VEL] = x[:, VEL] + accel_ned * dt_s
+    out[:, POS] = x[:, POS] + x[:, VEL] * phi1 + phi2 * accel_ned
+    out[:, VEL] = x[:, VEL] * decay + phi1 * accel_ned
     out[:, RATES] = rates_next
     out[:, ATT] = frames.quat_log(frames.quat_mul(frames.quat_conj(q_ref_next), q_next))
     out[:, FORCE] = x[:, FORCE]  # force and torque are random walks: their mean stays
@@ -159,16 +213,17 @@ class MeanModel:
     that predicted() runs every control tick."""
 
     def __init__(self, params: ModelParams):
-        self._t2 = params.rate_time_constant_s
+        self._params = params
+        self._t2 = tuple(params.rate_time_constant_s.tolist())
         self._inertia = tuple(params.inertia_kg_m2.tolist())
         self._mass = params.mass_kg
 
     def _rates(self, xs, cmd, dt_s):
         """(rates at dt, interval-mean rates) as rate_response, for x as a list."""
-        t2 = self._t2
-        decay, gain = lag_factors(dt_s, t2)
+        decays, gains = rate_lag_factors(dt_s, self._params.rate_time_constant_s)
         nxt, mean = [], []
-        for r, tq, c, inertia in zip(xs[6:9], xs[15:18], cmd, self._inertia):
+        for r, tq, c, inertia, t2, decay, gain in zip(xs[6:9], xs[15:18], cmd, self._inertia, self._t2,
+                                                      decays, gains):
             steady = c + t2 * tq / inertia
             offset = r - steady
             nxt.append(steady + offset * decay)
@@ -188,11 +243,12 @@ class MeanModel:
         q_next = frames.quat_mul_f(q_mid, half_turn)
         w, qx, qy, qz = q_mid
         body_z = (2 * (qx * qz + w * qy), 2 * (qy * qz - w * qx), 1 - 2 * (qx * qx + qy * qy))
+        decay, phi1, phi2 = drag_factors(dt_s, self._params.drag_ns_per_m, self._mass)
         pos, vel = [], []
         for axis, gravity in ((0, 0.0), (1, 0.0), (2, frames.GRAVITY_M_S2)):
             accel = gravity - thrust_mean_m_s2 * body_z[axis] + xs[12 + axis] / self._mass
-            pos.append(xs[axis] + xs[3 + axis] * dt_s + 0.5 * dt_s**2 * accel)
-            vel.append(xs[3 + axis] + accel * dt_s)
+            pos.append(xs[axis] + xs[3 + axis] * phi1[axis] + phi2[axis] * accel)
+            vel.append(xs[3 + axis] * decay[axis] + phi1[axis] * accel)
         rw, rx, ry, rz = q_ref_next
         att = frames.quat_log_f(frames.quat_mul_f((rw, -rx, -ry, -rz), q_next))
         q = frames.quat_normalize_f(frames.quat_mul_f(q_ref_next, frames.quat_exp_f(*att))) if any(att) else q_ref_next
@@ -263,8 +319,9 @@ class SigmaPropagator:
 
     Points are columns here (18, n), so every elementwise call runs along n. The same equations
     as propagate(), in three batched steps:
-    - everything linear in the state (position and velocity but for the thrust, the rate lag,
-      force, torque, and each point's half rotation vectors δθ/2, ω̄dt/4 and ω̄dt/2) is one matmul
+    - everything linear in the state (position and velocity, with the vehicle's own drag, but for
+      the thrust; the rate lag per axis, force, torque, and each point's half rotation vectors δθ/2,
+      ω̄dt/4 and ω̄dt/2) is one matmul
       of the sigma points, augmented with a row of ones, by a matrix that depends on dt only
       (cached) but for its constant column (gravity, thrust along e3, commanded rates);
     - exp of the three rotation vectors in one go;
@@ -276,10 +333,14 @@ class SigmaPropagator:
     """
 
     def __init__(self, params: ModelParams, n_points: int):
-        self._params = params
         self._n = n_points
         self._aug = np.ones((N_STATE + 1, n_points))  # [sigma points; 1]
         self._quats = np.empty((4, 3, n_points))  # [component, vector, point]
+        self.set_params(params)
+
+    def set_params(self, params: ModelParams) -> None:
+        """New model parameters (drag, rate-loop T2 identified in flight): the dt terms are rebuilt."""
+        self._params = params
         self._terms = DtCache(self._dt_terms)
 
     @property
@@ -289,41 +350,45 @@ class SigmaPropagator:
 
     def _dt_terms(self, dt_s: float):
         p = self._params
-        t2 = p.rate_time_constant_s
-        decay, gain = lag_factors(dt_s, t2)
-        torque_to_rate = t2 / p.inertia_kg_m2
+        decay, gain = rate_lag_factors(dt_s, p.rate_time_constant_s)
+        torque_to_rate = (p.rate_time_constant_s / p.inertia_kg_m2).tolist()
+        v_decay, phi1, phi2 = drag_factors(dt_s, p.drag_ns_per_m, p.mass_kg)
         # → [state; half rotation vectors, component-major: (δθ/2, ω̄dt/4, ω̄dt/2)_x, (…)_y, (…)_z,
         # and a 4th component _EXP_FLOOR], stored transposed so that the constant column, set
         # every step, is one contiguous row
         linear_t = np.zeros((N_STATE + 1, N_STATE + 12))
         w = linear_t.T  # row: output, column: input state
         for a in range(3):
-            w[a, a] = w[3 + a, 3 + a] = w[12 + a, 12 + a] = w[15 + a, 15 + a] = 1.0
-            w[a, 3 + a] = dt_s
-            w[a, 12 + a] = 0.5 * dt_s**2 / p.mass_kg
-            w[3 + a, 12 + a] = dt_s / p.mass_kg
+            w[a, a] = w[12 + a, 12 + a] = w[15 + a, 15 + a] = 1.0
+            # p' = p + φ1 v + φ2 a, v' = decay v + φ1 a (drag_factors), a ∋ f/m
+            w[a, 3 + a] = phi1[a]
+            w[3 + a, 3 + a] = v_decay[a]
+            w[a, 12 + a] = phi2[a] / p.mass_kg
+            w[3 + a, 12 + a] = phi1[a] / p.mass_kg
             # ω' = ω_ss + (ω − ω_ss)·decay, ω̄ = ω_ss + (ω − ω_ss)·gain, ω_ss = ω_cmd + T2 I⁻¹τ
-            w[6 + a, 6 + a] = decay
-            w[6 + a, 15 + a] = (1.0 - decay) * torque_to_rate[a]
+            w[6 + a, 6 + a] = decay[a]
+            w[6 + a, 15 + a] = (1.0 - decay[a]) * torque_to_rate[a]
             w[N_STATE + 3 * a, 9 + a] = 0.5
             for row, turn in ((N_STATE + 3 * a + 1, 0.25 * dt_s), (N_STATE + 3 * a + 2, 0.5 * dt_s)):
-                w[row, 6 + a] = turn * gain
-                w[row, 15 + a] = turn * (1.0 - gain) * torque_to_rate[a]
-        input_gains = (1.0 - decay, 0.25 * dt_s * (1.0 - gain), 0.5 * dt_s * (1.0 - gain))
-        return linear_t, input_gains, np.vstack((0.5 * dt_s**2 * _BODY_Z, dt_s * _BODY_Z))
+                w[row, 6 + a] = turn * gain[a]
+                w[row, 15 + a] = turn * (1.0 - gain[a]) * torque_to_rate[a]
+        # per axis: the commanded rate's share of ω', ω̄dt/4 and ω̄dt/2
+        input_gains = tuple((1.0 - d, 0.25 * dt_s * (1.0 - g), 0.5 * dt_s * (1.0 - g)) for d, g in zip(decay, gain))
+        thrust_gains = np.vstack((np.array(phi2)[:, None] * _BODY_Z, np.array(phi1)[:, None] * _BODY_Z))
+        return linear_t, input_gains, thrust_gains, (phi2[2], phi1[2])
 
     def propagate(self, dt_s, thrust_mean_m_s2, rates_cmd_frd_rad_s, q_ref) -> tuple[np.ndarray, np.ndarray]:
         """(the states (18, n) after dt_s of the sigma points in `sigmas`, a view of a buffer;
         q_ref_next). The first point must be the mean: q_ref_next is reference_after's, from its
         interval-mean turn (the exp of its ω̄dt is among the exps here anyway)."""
-        linear_t, (r, q, f), thrust_gains = self._terms(dt_s)
+        linear_t, ((rx, qx, fx), (ry, qy, fy), (rz, qz, fz)), thrust_gains, (pos_z, vel_z) = self._terms(dt_s)
         n = self._n
         cx, cy, cz = rates_cmd_frd_rad_s.tolist()
         gravity = frames.GRAVITY_M_S2 - thrust_mean_m_s2  # with the e3 part of −thrust·body_z
         fl = _EXP_FLOOR
-        linear_t[N_STATE] = (0.0, 0.0, 0.5 * dt_s**2 * gravity, 0.0, 0.0, dt_s * gravity,
-                             r * cx, r * cy, r * cz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                             0.0, q * cx, f * cx, 0.0, q * cy, f * cy, 0.0, q * cz, f * cz, fl, fl, fl)
+        linear_t[N_STATE] = (0.0, 0.0, pos_z * gravity, 0.0, 0.0, vel_z * gravity,
+                             rx * cx, ry * cy, rz * cz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                             0.0, qx * cx, fx * cx, 0.0, qy * cy, fy * cy, 0.0, qz * cz, fz * cz, fl, fl, fl)
         y = linear_t.T @ self._aug
         out = y[:N_STATE]
         halves = y[N_STATE:].reshape(4, 3, n)  # [component, vector, point]

@@ -84,7 +84,7 @@ def _position_polynomial(cfg):
 
 def test_controller_block_matches_its_characteristic_polynomial():
     # x: θ̇ = u/(T1T2 s² + T2 s + 1), u = (θ_r − θ)/T3, gθ_r = −(kd s + kp)x, s²x = gθ
-    t1, t2 = CFG.vehicle.motor_time_constant_s, CFG.vehicle.rate_time_constant_s
+    t1, t2 = CFG.vehicle.motor_time_constant_s, CFG.vehicle.rate_time_constant_s[1]  # pitch
     t3 = CFG.controller.attitude_time_constant_s
     _, kd, kp = _position_polynomial(CFG)
     px = [t1 * t2 * t3, t2 * t3, t3, 1.0, kd, kp]

@@ -1,9 +1,10 @@
 """Ground truth for the estimator tests: a rigid-body quadrotor integrated with RK4 at a fine step,
 written independently of the estimator's discretisation (continuous-time equations only).
 
-v̇ = g e3 − c R(q) e3 + f/m (NED), q̇ = ½ q ⊗ (0, ω), ω̇ = (ω_cmd − (ω + b))/T2 + I⁻¹τ (FRD;
-b is the onboard gyro's bias, which the rate loop sees as a rate offset), ċ = (c_cmd − c)/T1;
-commands are held constant over each control interval.
+v̇ = g e3 − c R(q) e3 + (f − D v)/m (NED; D the vehicle's own drag per world axis),
+q̇ = ½ q ⊗ (0, ω), ω̇ = (ω_cmd − (ω + b))/T2 + I⁻¹τ (FRD, T2 per axis; b is the onboard gyro's bias,
+which the rate loop sees as a rate offset), ċ = (c_cmd − c)/T1; commands are held constant over each
+control interval.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ class Quadrotor:
     mass_kg: float
     inertia_kg_m2: np.ndarray
     thrust_time_constant_s: float
-    rate_time_constant_s: float
+    rate_time_constant_s: np.ndarray  # (3,) per body FRD axis
     position_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     velocity_ned_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
     q_frd_to_ned: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
@@ -30,18 +31,20 @@ class Quadrotor:
     force_ned_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
     torque_frd_nm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     gyro_bias_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    drag_ns_per_m: np.ndarray = field(default_factory=lambda: np.zeros(3))  # per world NED axis
 
     @classmethod
     def from_config(cls, vehicle) -> "Quadrotor":
         return cls(vehicle.mass_kg, np.asarray(vehicle.inertia_kg_m2, float),
-                   vehicle.motor_time_constant_s, vehicle.rate_time_constant_s)
+                   vehicle.motor_time_constant_s, np.asarray(vehicle.rate_time_constant_s, float),
+                   drag_ns_per_m=np.asarray(vehicle.drag_ns_per_m, float))
 
     def _deriv(self, s: np.ndarray, thrust_cmd: float, rates_cmd: np.ndarray) -> np.ndarray:
         v, q, w, c = s[3:6], s[6:10], s[10:13], s[13]
         d = np.empty_like(s)
         d[0:3] = v
         d[3:6] = (frames.GRAVITY_M_S2 * frames.E3 - c * frames.body_z_ned(q)
-                  + self.force_ned_n / self.mass_kg)
+                  + (self.force_ned_n - self.drag_ns_per_m * v) / self.mass_kg)
         d[6:10] = 0.5 * frames.quat_mul(q, np.concatenate(([0.0], w)))
         d[10:13] = (rates_cmd - w - self.gyro_bias_rad_s) / self.rate_time_constant_s + self.torque_frd_nm / self.inertia_kg_m2
         d[13] = (thrust_cmd - c) / self.thrust_time_constant_s
@@ -85,6 +88,11 @@ def hover_command(vehicle: Quadrotor, hold_ned_m: np.ndarray, yaw_rad: float = 0
     rates[2] += frames.wrap_pi(yaw_rad - frames.yaw_of(q)) / 0.5
     return thrust * float(z_body @ z_want), rates
 
+
+# a vehicle unlike the default model: rotor drag (horizontal and vertical differ) and PX4-like rate
+# loops (yaw much slower than roll and pitch)
+DRAG_NS_PER_M = np.array([0.35, 0.35, 0.6])
+RATE_T2_FRD_S = np.array([0.04, 0.06, 0.25])
 
 POSE_SIGMA_M = 0.0005  # the mocap the ground station is tuned for: 0.5 mm and 0.1° per axis
 POSE_SIGMA_RAD = np.deg2rad(0.1)

@@ -1,11 +1,12 @@
 """ForceEstimator (batched) against StockUKF (filterpy's UnscentedKalmanFilter, per sigma point)."""
 
 import numpy as np
+import pytest
 
 from groundstation import frames
 from groundstation.estimation import ForceEstimator, StockUKF
 from groundstation.estimation.layout import ATT
-from quadrotor_truth import Quadrotor
+from quadrotor_truth import DRAG_NS_PER_M, RATE_T2_FRD_S, Quadrotor
 
 RTOL = 1e-9
 
@@ -23,9 +24,14 @@ def _assert_same(fast, stock):
     assert np.max(np.abs(P_a - P_b) / np.outer(sigma, sigma)) <= RTOL
 
 
-def test_batched_filter_matches_filterpy_reference(cfg):
+@pytest.mark.parametrize("vehicle_model", ["default", "drag+T2"])
+def test_batched_filter_matches_filterpy_reference(cfg, vehicle_model):
+    """Irregular steps, turning through ±π; "drag+T2": a vehicle with rotor drag and per-axis rate
+    loops, which both filters are told about at run time, some way into the flight."""
     rng = np.random.default_rng(11)
     vehicle = Quadrotor.from_config(cfg.vehicle)
+    if vehicle_model == "drag+T2":
+        vehicle.drag_ns_per_m, vehicle.rate_time_constant_s = DRAG_NS_PER_M, RATE_T2_FRD_S
     fast, stock = ForceEstimator(cfg.vehicle, cfg.estimator), StockUKF(cfg.vehicle, cfg.estimator)
     first = vehicle.pose(0.0, rng, 1e-3, 0.01)
     fast.initialize(first)
@@ -35,6 +41,10 @@ def test_batched_filter_matches_filterpy_reference(cfg):
         dt_s = rng.uniform(0.004, 0.02)  # irregular mocap timing
         thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
         rates = rng.normal(0.0, 1.0, 3) + np.array([0.0, 0.0, 3.0])  # keeps turning through ±π in yaw
+        if k == 30 and vehicle_model == "drag+T2":
+            for f in (fast, stock):
+                f.set_drag(DRAG_NS_PER_M)
+                f.set_rate_time_constants(RATE_T2_FRD_S)
         if k % 40 == 0:
             vehicle.force_ned_n = rng.normal(0.0, 1.0, 3)
             vehicle.torque_frd_nm = rng.normal(0.0, 0.01, 3)

@@ -5,13 +5,15 @@ import dataclasses
 import numpy as np
 import pytest
 from filterpy.kalman import MerweScaledSigmaPoints
+from scipy.linalg import expm
 
 from groundstation import frames
 from groundstation.estimation import ForceEstimator, StockUKF, model
 from groundstation.estimation.estimator import N_POINTS
 from groundstation.estimation.layout import ATT, FORCE, MEASURED, N_STATE, POS, RATES, TORQUE, VEL
+from groundstation.estimation.model import drag_factors
 from groundstation.types import Pose
-from quadrotor_truth import Quadrotor
+from quadrotor_truth import DRAG_NS_PER_M, RATE_T2_FRD_S, Quadrotor
 
 RTOL = 1e-9
 
@@ -101,13 +103,21 @@ def test_sigma_points_are_filterpys(cfg, seed):
     assert np.all(np.abs(got - expected) <= 1e-12 * (np.abs(x) + spread))
 
 
+def _params(cfg, vehicle_model: str) -> model.ModelParams:
+    params = model.ModelParams.from_config(cfg.vehicle)
+    if vehicle_model == "drag+T2":
+        params = params.with_drag(DRAG_NS_PER_M).with_rate_time_constants(RATE_T2_FRD_S)
+    return params
+
+
+@pytest.mark.parametrize("vehicle_model", ["default", "drag+T2"])
 @pytest.mark.parametrize("seed,scale,dt_s", [(0, 1.0, 0.01), (1, 1.0, 0.004), (2, 10.0, 0.1),
                                              (3, 30.0, 0.1), (4, 0.0, 0.01), (5, 1.0, 1e-4)])
-def test_batched_model_is_propagate(cfg, seed, scale, dt_s):
+def test_batched_model_is_propagate(cfg, seed, scale, dt_s, vehicle_model):
     """SigmaPropagator against model.propagate point by point, from zero to large turns
     (scale 30: δθ ~ 1.5 rad and rates ~ 60 rad/s), some points with exactly zero rotation."""
     rng = np.random.default_rng(seed)
-    params = model.ModelParams.from_config(cfg.vehicle)
+    params = _params(cfg, vehicle_model)
     x = _random_state(rng, scale)
     points = x[:, None] + rng.normal(0.0, 0.3, (N_STATE, N_POINTS)) * (scale + 1e-3)
     points[:, 0] = x  # the mean comes first
@@ -126,9 +136,10 @@ def test_batched_model_is_propagate(cfg, seed, scale, dt_s):
     assert np.all(np.abs(got - expected) <= 1e-12 * (np.abs(expected) + 1e-3))
 
 
-def test_look_ahead_is_propagate_of_the_mean(cfg):
+@pytest.mark.parametrize("vehicle_model", ["default", "drag+T2"])
+def test_look_ahead_is_propagate_of_the_mean(cfg, vehicle_model):
     rng = np.random.default_rng(7)
-    params = model.ModelParams.from_config(cfg.vehicle)
+    params = _params(cfg, vehicle_model)
     mean_model = model.MeanModel(params)
     for _ in range(20):
         x = _random_state(rng)
@@ -153,6 +164,40 @@ def test_lean_quaternion_helpers_are_frames(cfg):
         np.testing.assert_allclose(model.fold_attitude(q_ref, dtheta),
                                    frames.quat_normalize(frames.quat_mul(q_ref, frames.quat_exp(dtheta))),
                                    atol=1e-15)
+
+
+@pytest.mark.parametrize("k_dt", [0.0, 1e-9, 1e-4, 9.99e-4, 1e-3, 0.02, 0.7, 8.0])
+def test_drag_step_is_the_exact_solution(k_dt):
+    """drag_factors against the matrix exponential of d/dt (p, v, a) = (v, a − k v, 0), around
+    the switch from the series to the closed form (k dt = 1e-3) and at k = 0 (exactly dt, dt²/2)."""
+    dt_s, mass_kg = 0.01, 1.3
+    drag = np.array([k_dt / dt_s * mass_kg] * 3)
+    decay, phi1, phi2 = drag_factors(dt_s, drag, mass_kg)
+    k = k_dt / dt_s
+    step = expm(np.array([[0.0, 1.0, 0.0], [0.0, -k, 1.0], [0.0, 0.0, 0.0]]) * dt_s)
+    for got, want in ((decay[0], step[1, 1]), (phi1[0], step[0, 1]), (phi1[0], step[1, 2]), (phi2[0], step[0, 2])):
+        assert got == pytest.approx(want, rel=1e-12, abs=0.0)
+    if k_dt == 0.0:
+        assert (decay[0], phi1[0], phi2[0]) == (1.0, dt_s, 0.5 * dt_s * dt_s)
+
+
+def test_new_model_parameters_rebuild_the_cached_dt_terms(cfg):
+    """set_drag / set_rate_time_constants after the caches hold a dt: the next step uses the new ones."""
+    fast, stock = _pair(cfg)
+    for k in range(1, 4):
+        for f in (fast, stock):
+            f.predict(0.01 * k, frames.GRAVITY_M_S2 + 0.5, np.array([0.2, -0.1, 0.5]))
+        if k == 1:
+            for f in (fast, stock):
+                f.set_drag(DRAG_NS_PER_M)
+                f.set_rate_time_constants(RATE_T2_FRD_S)
+        _assert_moments_equal(fast._x, fast._P, stock._x, stock._P)
+    np.testing.assert_array_equal(fast.params.drag_ns_per_m, DRAG_NS_PER_M)
+    with pytest.raises(ValueError, match="drag"):
+        fast.set_drag([0.1, -0.1, 0.0])
+    with pytest.raises(ValueError, match="rate_time_constant"):
+        fast.set_rate_time_constants(0.0)
+    np.testing.assert_array_equal(fast.params.rate_time_constant_s, RATE_T2_FRD_S)  # a refused value changes nothing
 
 
 @pytest.mark.parametrize("dt_s", [1e-4, 0.01, 0.1, 1.0])

@@ -9,7 +9,7 @@ import pytest
 from groundstation import frames
 from groundstation.estimation import ForceEstimator
 from groundstation.types import Pose
-from quadrotor_truth import POSE_SIGMA_M, POSE_SIGMA_RAD, Quadrotor, fly, hover_command
+from quadrotor_truth import POSE_SIGMA_M, POSE_SIGMA_RAD, RATE_T2_FRD_S, Quadrotor, fly, hover_command
 
 STEP_AT_S = 2.0  # after start-up transients
 
@@ -70,12 +70,15 @@ def test_hover_noise_stays_far_below_the_switching_threshold(cfg):
 
 
 def test_gyro_bias_reads_as_the_equivalent_body_torque(cfg):
-    """A rate-loop offset ω_ss = ω_cmd − b is, in the model, the torque τ = −I b / T2."""
+    """A rate-loop offset ω_ss = ω_cmd − b is, in the model, the torque τ = −I b / T2, per axis
+    with that axis's T2 (here PX4-like: yaw 0.25 s)."""
     rng = np.random.default_rng(3)
     vehicle = Quadrotor.from_config(cfg.vehicle)
     vehicle.gyro_bias_rad_s = np.array([0.01, -0.008, 0.005])
-    expected_nm = -np.asarray(cfg.vehicle.inertia_kg_m2) * vehicle.gyro_bias_rad_s / cfg.vehicle.rate_time_constant_s
+    vehicle.rate_time_constant_s = RATE_T2_FRD_S
+    expected_nm = -np.asarray(cfg.vehicle.inertia_kg_m2) * vehicle.gyro_bias_rad_s / RATE_T2_FRD_S
     est = ForceEstimator(cfg.vehicle, cfg.estimator)
+    est.set_rate_time_constants(RATE_T2_FRD_S)
     est.initialize(vehicle.pose(0.0, rng, POSE_SIGMA_M, POSE_SIGMA_RAD))
     rows = [(t, s.torque_frd_nm, s.force_ned_n)
             for t, _, s in fly(est, vehicle, 5.0, lambda t, v: hover_command(v, np.zeros(3)), rng)]
@@ -83,5 +86,5 @@ def test_gyro_bias_reads_as_the_equivalent_body_torque(cfg):
     late = t > 2.0
     torque = np.array([r[1] for r in rows])[late].mean(axis=0)
     force = np.array([r[2] for r in rows])[late].mean(axis=0)
-    np.testing.assert_allclose(torque, expected_nm, atol=0.0006)  # 0.6 mN·m of 3–5 mN·m
+    np.testing.assert_allclose(torque, expected_nm, rtol=0.05, atol=5e-5)  # yaw's is 0.6 mN·m, roll's 6
     assert np.linalg.norm(force) < 0.02  # the torque explains the rate offset, no phantom force
