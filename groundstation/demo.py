@@ -23,7 +23,7 @@ from groundstation.config import Config, ConfigError
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 SETTLE_AFTER_SCENARIO_S = 6.0
-TAKEOFF_ALLOWANCE_S = 8.0  # take-off, calibration and settling before the scenario clock matters
+TAKEOFF_ALLOWANCE_S = 12.0  # take-off, calibration, identification and settling before the scenario clock matters
 TRUTH_AFTER_LANDING_S = 0.5  # let the simulator log the disarmed vehicle before it is stopped
 PX4_HOVER_S = 30.0  # --px4: the hold the flight is measured on
 PX4_READY_TIMEOUT_S = 90.0  # PX4 boots in ~5 s; a busy 2-core machine takes longer

@@ -23,6 +23,7 @@ from groundstation.control.switching import SwitchingRule
 from groundstation.control.torque_compensation import TorqueCompensation
 from groundstation.estimation import ForceEstimator
 from groundstation.identification import flight_id
+from groundstation.identification.hover import HoverTracker
 from groundstation.identification.thrust_curve import ThrustCurve
 from groundstation.mission import Descent, MinJerkMove, Ramp, TouchdownDetector
 from groundstation.safety import Envelope, EstimatorWatch, PoseGate, RunawayGuard
@@ -34,6 +35,8 @@ RATE_FIT_MIN_R2 = 0.6  # a rate-loop fit explaining less of the measured rates i
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
 LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
 HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
+FORCE_SETTLE_S = 0.3  # after lift-off, before the force estimate is read as thrust-model error
+NOISE_SKIP_S = 0.5  # the start of the calibration, where the estimate still settles, is not noise
 FAILSAFE_THRUST_OF_G = 0.95  # sinks at about 0.5 m/s²: from 1 m it touches down at ~1 m/s
 
 
@@ -124,6 +127,7 @@ class ControlLoop:
         self._last_step_s: float | None = None
         self._ground_z = 0.0
         self._was_near_ground = True
+        self._airborne_since: float | None = None  # the take-off's lift-off (its force estimate starts there)
         self._yaw = 0.0
         self._hold = np.zeros(3)
         self._braking = False
@@ -332,6 +336,7 @@ class ControlLoop:
         near_ground = height < GROUND_CLEARANCE_M
         if self.mode == Mode.TAKEOFF and self._was_near_ground and not near_ground:
             self.estimator.reset_force()
+            self._airborne_since = now_s
         self._was_near_ground = near_ground
         est = self._est = self.estimator.state()
         force = est.force_ned_n - self.force_offset_ned_n
@@ -373,13 +378,25 @@ class ControlLoop:
             if still_down and self._ground_z - ref.position_ned_m[2] > LIFTOFF_REF_HEIGHT_M:
                 # the reference has left and the vehicle has not: it needs more thrust than we think
                 self.thrust.set_hover(min(self.hover_thrust + HOVER_SEARCH_PER_S * dt, self.cfg.controller.thrust_max))
+            elif not still_down and self._airborne_since is not None and now_s - self._airborne_since > FORCE_SETTLE_S:
+                c = self.cfg.controller
+                explained = HoverTracker(self.thrust).update(dt, self._last_cmd.thrust_norm, float(force[2]),
+                                                             self.mass_kg, (c.thrust_min, c.thrust_max))
+                self.estimator.shift_force(np.array([0.0, 0.0, -explained]))
             goal = self._ramp.at(math.inf).position_ned_m
             if (self._ramp.done(now_s) and np.linalg.norm(st.position_ned_m - goal) < TAKEOFF_DONE_M
                     and np.linalg.norm(st.velocity_ned_m_s) < 0.2):
                 self._hold = goal
                 self._calib = []
                 self._calibrated_at = None
-                self._set_mode(now_s, Mode.CALIBRATING, "hover calibration")
+                if m.identify:  # first the model (on the take-off's hover estimate), then the calibration on it
+                    self._ident = flight_id.IdentificationMove(now_s, goal, self._yaw, m.identify_move_ned_m,
+                                                               m.identify_yaw_rad)
+                    self._ident_samples = flight_id.Samples()
+                    self._set_mode(now_s, Mode.CALIBRATING,
+                                   "identifying: drag, thrust curve and rate loop on a short move")
+                else:
+                    self._set_mode(now_s, Mode.CALIBRATING, "hover calibration")
         elif self.mode == Mode.CALIBRATING and self._ident is not None:
             ref = self._ident.at(now_s)
             self._yaw = ref.yaw_rad
@@ -388,17 +405,15 @@ class ControlLoop:
             self._ident_samples.tick(now_s, st.velocity_ned_m_s, force, cmd.thrust_norm, cmd.rates_frd_rad_s)
             if now_s - self._ident.t0_s >= self._ident.duration_s + flight_id.SETTLE_S:
                 self._finish_identification(now_s)
+                self._calib = []
+                self._phase_t0 = now_s
+                self.events.append((now_s, "hover calibration"))
         elif self.mode == Mode.CALIBRATING:
             self.admittance.track(Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw))
             if self._calibrated_at is None:
                 self._calib.append((now_s, self._est.force_ned_n, self._last_cmd.thrust_norm))
                 if now_s - self._phase_t0 >= m.calibration_s:
                     self._finish_calibration(now_s)
-                    if m.identify:
-                        self._ident = flight_id.IdentificationMove(now_s, self._hold, self._yaw, m.identify_move_ned_m,
-                                                                   m.identify_yaw_rad)
-                        self._ident_samples = flight_id.Samples()
-                        self.events.append((now_s, "identifying: drag, thrust curve and rate loop on a short move"))
             elif now_s - self._calibrated_at >= SETTLE_S:
                 self.switching.reset()
                 self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
@@ -532,7 +547,8 @@ class ControlLoop:
         self._calibrated_at = now_s
         self.events.append((now_s, f"calibrated: hover thrust {old:.3f} -> {self.hover_thrust:.3f}, "
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))
-        self.noise_floor = noise_floor.measure(times, forces - f_mean, self.switching.cfg.dwell_s)
+        steady = times >= times[0] + min(NOISE_SKIP_S, 0.5 * (times[-1] - times[0]))
+        self.noise_floor = noise_floor.measure(times[steady], forces[steady], self.switching.cfg.dwell_s)
         self.events.append((now_s, self.noise_floor.summary()))
         verdict = self.noise_floor.verdict(self.switching.cfg.threshold_n)
         if verdict is not None and self.admittance_enabled:
@@ -559,7 +575,6 @@ class ControlLoop:
                  for i, (T, r) in enumerate(zip(result.rate_time_constants_s, result.rate_fit_r2))]
         self.estimator.set_rate_time_constants(np.array(rates))
         self._torque_to_rate = np.array(rates) / np.asarray(self.cfg.vehicle.inertia_kg_m2)
-        self._calibrated_at = now_s  # settle once more before the admittance is armed
 
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),

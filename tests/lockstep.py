@@ -73,6 +73,7 @@ class Lockstep:
         self.latency_s = sim.mocap.latency_s
         self.loop = ControlLoop(cfg)
         self.loop.set_hover_thrust(0.0, sim.px4.MPC_THR_HOVER, "MPC_THR_HOVER")
+        self.loop.set_thrust_model(0.0, sim.px4.THR_MDL_FAC, "THR_MDL_FAC")  # as the runtime reads them at connect
         self.scenario = scenario
         self.clock = ScenarioClock(scenario.time_reference if scenario else "start")
         self.vehicle = VehicleStatus(connected=True, armed=True, flight_mode="OFFBOARD",

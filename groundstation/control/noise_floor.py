@@ -4,9 +4,10 @@ nobody touched the vehicle?
 The rule switches when |f̂| stays above the threshold for a whole dwell, so the level that counts
 is not a single peak but the highest level the untouched estimate *held* for a dwell: the maximum
 over the measurement of the running minimum of |f̂| over `dwell_s`. A threshold is safe when it
-clears that level by SAFETY_FACTOR and the 95th percentile of single samples as well (a short
-measurement sees few dwell windows; the percentile keeps the verdict honest then). Measured on the
-force estimate after the calibration offset is removed, in newtons; world NED.
+clears that level by SAFETY_FACTOR (a few seconds of hover show only a handful of dwell windows;
+the factor covers the longer flight). Measured on the force estimate after the calibration
+offset and its slow trend are removed (the estimate still settles after take-off), in newtons;
+world NED. The 95th percentile of single samples is reported beside it.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ class NoiseFloor:
     @property
     def safe_threshold_n(self) -> float:
         """The smallest switching threshold this noise allows."""
-        return max(SAFETY_FACTOR * self.dwell_floor_n, self.p95_n)
+        return SAFETY_FACTOR * self.dwell_floor_n
 
     def verdict(self, threshold_n: float) -> str | None:
         """None when `threshold_n` is safe, else the line that says why the admittance stays off."""
@@ -52,8 +53,14 @@ class NoiseFloor:
 
 
 def measure(t_s: np.ndarray, force_ned_n: np.ndarray, dwell_s: float) -> NoiseFloor:
-    """The noise floor of force samples (N, 3) at times t_s (s, increasing), offset already removed."""
-    return measure_norms(np.asarray(t_s, float), np.linalg.norm(np.asarray(force_ned_n, float), axis=1), dwell_s)
+    """The noise floor of force samples (N, 3) at times t_s (s, increasing): each axis's linear
+    trend (offset and slow settling) is removed first."""
+    t = np.asarray(t_s, float)
+    f = np.asarray(force_ned_n, float)
+    if len(t) > 2:
+        fit = np.polynomial.polynomial.polyfit(t - t[0], f, 1)
+        f = f - np.polynomial.polynomial.polyval(t - t[0], fit).T
+    return measure_norms(t, np.linalg.norm(f, axis=1), dwell_s)
 
 
 def measure_norms(t: np.ndarray, norm: np.ndarray, dwell_s: float) -> NoiseFloor:

@@ -27,8 +27,8 @@ import numpy as np
 from groundstation import frames
 from groundstation.control.position import Reference
 
-LEG_S = 2.0  # each leg of the move; the whole move is two legs
-SETTLE_S = 0.8  # after the move, before the fit (the last leg's tail is still in the force estimate)
+LEG_S = 1.5  # each leg of the move; the whole move is two legs
+SETTLE_S = 0.6  # after the move, before the fit (the last leg's tail is still in the force estimate)
 LAGS_S = np.arange(0.0, 0.21, 0.01)  # candidate force-estimate lags
 RATE_T_S = np.geomspace(0.02, 0.6, 40)  # candidate rate-loop time constants
 RATE_DELAYS_S = np.arange(0.0, 0.081, 0.01)
@@ -41,7 +41,7 @@ class IdentificationMove:
     minimum-jerk quintic (zero velocity and acceleration at both ends) over LEG_S."""
 
     def __init__(self, t0_s: float, start_ned_m: np.ndarray, yaw_rad: float,
-                 offset_ned_m=(0.3, 0.3, -0.3), yaw_swing_rad: float = 0.3):
+                 offset_ned_m=(0.3, 0.3, 0.3), yaw_swing_rad: float = 0.3):
         self.t0_s = t0_s
         self.start = np.array(start_ned_m, float)
         self.offset = np.array(offset_ned_m, float)

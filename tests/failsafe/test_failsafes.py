@@ -79,9 +79,9 @@ def test_link_loss_stops_commanding_until_the_operator_resumes(procs):
 
 
 def test_a_collision_is_not_a_push_and_the_geofence_is_a_soft_stop(procs):
-    scenario = procs.scenario((8.0, 0.4, (8.0, 0.0, 0.0)), (13.0, 5.0, (1.5, 0.0, 0.0)), ramp_s=0.05)
+    scenario = procs.scenario((12.0, 0.4, (8.0, 0.0, 0.0)), (17.0, 5.0, (1.5, 0.0, 0.0)), ramp_s=0.05)
     procs.sim("--scenario", str(scenario))
-    gs = procs.daemon("--set", "safety.geofence_max_ned_m=[1.5, 4.5, 0.0]", "--duration", "35")
+    gs = procs.daemon("--set", "safety.geofence_max_ned_m=[1.5, 4.5, 0.0]", "--duration", "39")
     wait_status(gs, in_position, 40)
     assert gs.wait(60) == 0
     time.sleep(1.5)
@@ -90,14 +90,14 @@ def test_a_collision_is_not_a_push_and_the_geofence_is_a_soft_stop(procs):
     assert "treated as a collision, holding" in events
     assert "reference at the geofence" in events
     lift = t["t_mono_s"][np.flatnonzero(-t["z_m"] > 0.05)[0]]  # the scenario's clock starts here
-    hit = (t["t_mono_s"] > lift + 7.9) & (t["t_mono_s"] < lift + 12.5)
+    hit = (t["t_mono_s"] > lift + 11.9) & (t["t_mono_s"] < lift + 16.5)
     # 8 N is more than a 30° tilt can hold, so the vehicle is knocked aside — but the reference is
     # not: no interaction, and the vehicle is back at its hold point before the next push
     assert np.abs(t["x_m"][hit]).max() < 1.0
     assert abs(t["x_m"][np.flatnonzero(hit)[-1]]) < 0.1
     log = flightlog.read(next(procs.tmp.glob("flight-*.csv")))
     lt = np.array(log["t_s"])
-    during = (lt > lift + 7.9) & (lt < lift + 12.5)
+    during = (lt > lift + 11.9) & (lt < lift + 16.5)
     assert "interaction" not in set(np.array(log["mode"])[during])
     assert np.abs(np.array(log["xr_m"])[during]).max() < 0.02
     assert t["x_m"].max() < 1.5 + 0.1  # stopped at the wall (within the position loop's tracking error)

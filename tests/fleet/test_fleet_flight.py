@@ -26,7 +26,7 @@ def procs(tmp_path):
 def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp_path):
     base = free_udp_ports(N + 1)  # the vehicles' ports and, after them, the mocap port
     procs.mocap_port = base + N
-    scenario = procs.scenario((8.0, 2.0, (1.0, 0.0, 0.0)))
+    scenario = procs.scenario((12.0, 2.0, (1.0, 0.0, 0.0)))
     sim = subprocess.Popen(
         [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{base}",
          "--mocap", f"127.0.0.1:{procs.mocap_port}", "--truth-log", str(procs.truth), "--count", str(N),
@@ -35,7 +35,7 @@ def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp
     procs.children.append(sim)
     assert sim.stdout.readline().startswith("sim-vehicle ready")
     daemon = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--json", "--duration", "17",
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--json", "--duration", "21",
          "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{procs.mocap_port}",
          "--set", f"log.dir='{tmp_path}'"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)

@@ -17,17 +17,17 @@ from procs import assert_good_push_flight
 
 SCENARIO = """\
 name = "push_short"
-description = "push_x shortened: one 1 N +x push for 2 s (0.2 s ramps), 7 s after take-off"
+description = "push_x shortened: one 1 N +x push for 2 s (0.2 s ramps), 11 s after take-off"
 time_reference = "takeoff"
-duration_s = 13.0
+duration_s = 17.0
 
 [[push]]
-start_s = 7.0
+start_s = 11.0
 duration_s = 2.0
 force_n = [1.0, 0.0, 0.0]
 ramp_s = 0.2
 """
-DURATION_S = 21.0  # land 21 s after the daemon starts: take-off, calibration, the push, a 10 s hold
+DURATION_S = 25.0  # land 25 s after the daemon starts: take-off, calibration, the push, a 10 s hold
 
 
 @pytest.mark.parametrize("peer", [["--link", "mavsdk"], ["--mocap", "qualisys"], ["--mocap", "natnet"],

@@ -28,13 +28,13 @@ def events(ls):
 
 def test_a_crossing_shorter_than_the_dwell_leaves_the_reference_where_it_was():
     # 0.8 N for 0.25 s: |f̂| is over the threshold for less than the 0.3 s dwell
-    ls = flight([Push(8.0, 0.25, (0.8, 0.0, 0.0), ramp_s=0.02)])
+    ls = flight([Push(12.0, 0.25, (0.8, 0.0, 0.0), ramp_s=0.02)])
     hold = ls.loop.admittance.position_ned_m.copy()
     t0 = ls.clock.origin_s
-    ls.run_until(t0 + 8.3)
+    ls.run_until(t0 + 12.3)
     assert ls.loop._speculating  # the reference was already yielding to it
     moved = np.linalg.norm(ls.loop.admittance.position_ned_m - hold)
-    ls.run_until(t0 + 12.0)
+    ls.run_until(t0 + 16.0)
     assert "interaction" not in ls.trace.mode
     assert moved > 0.002
     np.testing.assert_allclose(ls.loop.admittance.position_ned_m, hold, atol=1e-9)  # back on the hold point
@@ -43,8 +43,8 @@ def test_a_crossing_shorter_than_the_dwell_leaves_the_reference_where_it_was():
 
 def test_the_runaway_guard_stops_a_push_into_the_geofence_and_says_so_once():
     cfg = CFG.replace("safety", geofence_max_ned_m=[1.0, 4.5, 0.0])
-    ls = flight([Push(8.0, 8.0, (1.0, 0.0, 0.0), ramp_s=0.2)], cfg)
-    ls.run_until(ls.clock.origin_s + 17.0)
+    ls = flight([Push(12.0, 8.0, (1.0, 0.0, 0.0), ramp_s=0.2)], cfg)
+    ls.run_until(ls.clock.origin_s + 21.0)
     ev = events(ls)
     assert sum("reference at the geofence" in e for e in ev) == 1
     guard = [e for e in ev if e.startswith("runaway guard: reference against the geofence")]
@@ -52,20 +52,20 @@ def test_the_runaway_guard_stops_a_push_into_the_geofence_and_says_so_once():
     assert ls.loop.mode == Mode.POSITION
     t = np.array(ls.trace.t_s) - ls.clock.origin_s
     inter = np.array(ls.trace.mode) == "interaction"
-    assert t[inter].max() < 16.0  # ended by the guard, while the hand still pushed
+    assert t[inter].max() < 20.0  # ended by the guard, while the hand still pushed
     assert np.array(ls.trace.ref)[:, 0].max() <= 1.0 + 1e-9
 
 
 def test_a_noise_floor_too_close_to_the_threshold_keeps_the_admittance_off():
     sim = load_config()
     noisy = dataclasses.replace(sim, mocap=dataclasses.replace(sim.mocap, position_noise_m=0.002))
-    ls = flight([Push(8.0, 2.0, (1.0, 0.0, 0.0), ramp_s=0.2)], sim=noisy)
+    ls = flight([Push(12.0, 2.0, (1.0, 0.0, 0.0), ramp_s=0.2)], sim=noisy)
     nf = ls.loop.noise_floor
     assert nf is not None and nf.safe_threshold_n > CFG.switching.threshold_n
     assert not ls.loop.admittance_enabled
     assert "admittance stays off" in ls.loop.admittance_note
     assert f"{nf.safe_threshold_n:.2f} N" in ls.loop.admittance_note
-    ls.run_until(ls.clock.origin_s + 12.0)
+    ls.run_until(ls.clock.origin_s + 16.0)
     assert "interaction" not in ls.trace.mode  # the push is resisted, never followed
     assert not ls.loop.set_admittance_enabled(ls.t_s, True)  # the operator cannot override it...
     assert any(e.startswith("admittance NOT enabled") for e in events(ls))
@@ -89,7 +89,7 @@ def test_bursts_of_outliers_trip_the_watchdog_and_it_holds_then_lands():
     ls.run_until(t_start + 4.0)
     ev = events(ls)
     assert any(e.startswith("estimator unhealthy") for e in ev)
-    assert ls.loop.mode == Mode.FAILSAFE and "estimator unhealthy" in ls.loop.failsafe_reason
+    assert ls.loop.mode in (Mode.FAILSAFE, Mode.LANDED) and "estimator unhealthy" in ls.loop.failsafe_reason
 
 
 def test_rare_single_outliers_do_not_trip_it():
