@@ -68,6 +68,8 @@ class EstimatorConfig:
     sigma_alpha: float = _range(1e-4, 1.0)
     sigma_beta: float = _range(0.0, 10.0)
     sigma_kappa: float = _range(-17.0, 100.0)
+    imu_fusion: bool = field()
+    accel_meas_noise_m_s2: Vec3 = _range(0.0, 100.0, open_lo=True, one_for_all=True)  # per body FRD axis
 
 
 @dataclass(frozen=True)

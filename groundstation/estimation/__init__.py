@@ -1,7 +1,10 @@
-"""External force and torque estimation from mocap poses: the paper's 18-state UKF (Sec. II-D)."""
+"""External force and torque estimation from mocap poses (the paper's 18-state UKF, Sec. II-D),
+and from the vehicle's accelerometer when it is streamed (imu.py)."""
 
 from groundstation.estimation.estimator import ForceEstimator
+from groundstation.estimation.imu import ImuQueue, ImuSample
 from groundstation.estimation.state import EstimatorState, PredictedState, UpdateResult
 from groundstation.estimation.stock import StockUKF
 
-__all__ = ["EstimatorState", "ForceEstimator", "PredictedState", "StockUKF", "UpdateResult"]
+__all__ = ["EstimatorState", "ForceEstimator", "ImuQueue", "ImuSample", "PredictedState", "StockUKF",
+           "UpdateResult"]

@@ -7,7 +7,8 @@ of sigma points are correct and nothing wraps at ±π. The two subclasses differ
 arithmetic: StockUKF is the readable reference (filterpy's UKF, one model call per sigma point, and
 the generic `frames` / `model` functions this class uses by default); ForceEstimator overrides the
 hooks below with lean versions of the same maths (see estimator.py), so testing one against the
-other checks the lean code.
+other checks the lean code. Measurements: a pose (update) and, when the vehicle streams it, an
+accelerometer sample (update_imu, imu.py for the order the loop fuses them in).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import abc
 import math
 import operator
+from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints
@@ -22,9 +24,12 @@ from filterpy.kalman import MerweScaledSigmaPoints
 from groundstation import frames
 from groundstation.config import EstimatorConfig, VehicleConfig
 from groundstation.estimation import model
-from groundstation.estimation.layout import ATT, FORCE, N_STATE, POS, RATES, TORQUE, VEL
+from groundstation.estimation.layout import ATT, FORCE, N_MEAS, N_STATE, POS, RATES, TORQUE, VEL
 from groundstation.estimation.state import EstimatorState, PredictedState, UpdateResult
 from groundstation.types import Pose
+
+if TYPE_CHECKING:
+    from groundstation.estimation.imu import ImuSample
 
 # 1-σ at start-up for what a single pose does not tell (position and attitude use the measurement σ)
 INITIAL_VELOCITY_SIGMA_M_S = 0.2
@@ -50,6 +55,7 @@ class ErrorStateUKF(abc.ABC):
                                               estimator_cfg.sigma_beta, estimator_cfg.sigma_kappa)
         self._R = np.diag([estimator_cfg.position_noise_m**2] * 3
                           + [estimator_cfg.attitude_noise_rad**2] * 3)
+        self.set_accel_noise(estimator_cfg.accel_meas_noise_m_s2)
         self._t_s: float | None = None
 
     # ---- the two ways of doing the sigma-point arithmetic -----------------------------------
@@ -62,6 +68,11 @@ class ErrorStateUKF(abc.ABC):
     def _update_moments(self, x, P, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """(x, P, innovation, NIS) after fusing z = h(x) + v, v ~ (0, R); P exactly symmetric
         (the Cholesky factorisation of the next predict reads one half)."""
+
+    @abc.abstractmethod
+    def _imu_update_moments(self, x, P, z, thrust_m_s2) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """As _update_moments for an accelerometer sample z (3,), h = accel.measure(x, q_ref,
+        thrust_m_s2, params), R = R_imu, through the sigma points of (x, P)."""
 
     def _params_changed(self) -> None:
         """Hook: self._params was replaced (drop whatever was built from the old ones)."""
@@ -126,7 +137,9 @@ class ErrorStateUKF(abc.ABC):
         self._P = np.diag(sigmas**2)
         self._thrust_eff_m_s2: float | None = None  # set by the first command: assumed settled
         self._last_inputs = (0.0, np.zeros(3))
+        self._thrust_input_m_s2: float | None = None  # the last predict's interval mean: the IMU's c
         self._nis = float("nan")
+        self._imu_nis = float("nan")
         self._failed = False
 
     def predict(self, t_s: float, thrust_m_s2: float, rates_cmd_frd_rad_s) -> None:
@@ -153,25 +166,55 @@ class ErrorStateUKF(abc.ABC):
         else:
             self._q_ref = q_ref_next
             self._thrust_eff_m_s2 = float(thrust_next)
+            self._thrust_input_m_s2 = float(thrust_mean)
         self._t_s = float(t_s)
 
     def update(self, pose: Pose) -> UpdateResult:
         """Fuse a pose taken at the filter time (call predict(pose.t_s, …) first)."""
-        self._require_initialized()
-        if abs(pose.t_s - self._t_s) > TIME_TOLERANCE_S:
-            raise ValueError(f"pose at {pose.t_s:.6f} s but the filter is at {self._t_s:.6f} s")
+        self._require_at(pose.t_s, "pose")
         z = self._measurement(pose)
+        result = self._correct(lambda: self._update_moments(self._x, self._P, z), N_MEAS)
+        self._nis = result.nis
+        return result
+
+    def update_imu(self, sample: ImuSample) -> UpdateResult:
+        """Fuse one accelerometer sample taken at the filter time: call predict(sample.t_s, …)
+        first, with the commands averaged up to the sample's time, exactly as for a pose (see
+        imu.py for the order the loop fuses poses and samples in). Returns the innovation (3,),
+        body FRD m/s², and its NIS (χ² with 3 dof when consistent), also in state().imu_nis.
+
+        The measurement is h(x) = Rᵀ(x)·(f − D_drag v)/m − c·e3 (accel.py), with c the mass-
+        normalized thrust of the predict that brought the filter here (its interval mean, the input
+        that moved the velocity), and noise [estimator] accel_meas_noise_m_s2 per axis.
+        HIGHRES_IMU is the mean over PX4's IMU integration interval (IMU_INTEG_RATE, ~5 ms) ending
+        at its time_usec: taken here as a sample at t_s.
+        The accelerometer's bias is not a state: PX4's HIGHRES_IMU is already corrected by EKF2's
+        bias estimate, and a residual bias b (body FRD) reads as a constant offset of f̂ along
+        m·R·b (about half of it at the default noises: the poses say there is no force), which
+        the hover calibration takes out with the force offset (world-fixed while the yaw is held)."""
+        self._require_at(sample.t_s, "IMU sample")
+        thrust = self._thrust_input_m_s2 if self._thrust_input_m_s2 is not None else self._thrust_eff_m_s2
+        if thrust is None:
+            raise ValueError("update_imu needs the thrust input: predict(t_s, thrust, rates) first")
+        z = np.asarray(sample.specific_force_frd_m_s2, float).reshape(3)
+        result = self._correct(lambda: self._imu_update_moments(self._x, self._P, z, thrust), 3)
+        self._imu_nis = result.nis
+        return result
+
+    def _correct(self, moments, n_meas: int) -> UpdateResult:
+        """Apply one measurement update, moments() -> (x, P, innovation, NIS), and the reset; when
+        a covariance was not positive definite the filter is marked failed and the result is NaN."""
         try:
-            x, P, innovation, self._nis = self._update_moments(self._x, self._P, z)
+            x, P, innovation, nis = moments()
         except np.linalg.LinAlgError:
             self._failed = True
-            return UpdateResult(np.full(6, np.nan), float("nan"))
+            return UpdateResult(np.full(n_meas, np.nan), float("nan"))
         # reset: the corrected attitude becomes the reference and δθ starts again from zero
         self._q_ref = self._fold_attitude(self._q_ref, x[ATT])
         x[ATT] = 0.0
         self._x = x
         self._P = P
-        return UpdateResult(innovation, self._nis)
+        return UpdateResult(innovation, nis)
 
     def predicted(self, t_s: float, thrust_m_s2: float | None = None,
                   rates_cmd_frd_rad_s=None) -> PredictedState:
@@ -219,6 +262,14 @@ class ErrorStateUKF(abc.ABC):
         self._params = self._params.with_rate_time_constants(rate_time_constant_frd_s)
         self._params_changed()
 
+    def set_accel_noise(self, sigma_frd_m_s2) -> None:
+        """The accelerometer's 1-σ noise per sample, per body FRD axis (m/s², (3,) or one number;
+        > 0), for the next update_imu: e.g. the spread of HIGHRES_IMU measured in the hover."""
+        sigma = np.broadcast_to(np.asarray(sigma_frd_m_s2, float), (3,))
+        if not np.all(np.isfinite(sigma) & (sigma > 0.0)):
+            raise ValueError(f"accel noise = {sigma.tolist()}: expected 3 finite numbers > 0")
+        self._R_imu = np.diag(sigma**2)
+
     @property
     def params(self) -> model.ModelParams:
         """The process model's parameters as they are now (read-only: use the setters)."""
@@ -235,7 +286,8 @@ class ErrorStateUKF(abc.ABC):
                    and bool(np.isfinite(self._P).all()))
         force_sigma = np.array([math.sqrt(max(d, 0.0)) for d in diag[FORCE]])
         return EstimatorState(*self._snapshot_fields(self._t_s, self._x, self._q_ref),
-                              force_sigma_n=force_sigma, nis=self._nis, healthy=healthy)
+                              force_sigma_n=force_sigma, nis=self._nis, healthy=healthy,
+                              imu_nis=self._imu_nis)
 
     # ---- helpers ----------------------------------------------------------------------------
     def _snapshot(self, t_s: float, x: np.ndarray, q_ref: np.ndarray) -> PredictedState:
@@ -251,3 +303,8 @@ class ErrorStateUKF(abc.ABC):
     def _require_initialized(self) -> None:
         if self._t_s is None:
             raise RuntimeError("the estimator needs initialize(pose) first")
+
+    def _require_at(self, t_s: float, what: str) -> None:
+        self._require_initialized()
+        if abs(t_s - self._t_s) > TIME_TOLERANCE_S:
+            raise ValueError(f"{what} at {t_s:.6f} s but the filter is at {self._t_s:.6f} s")

@@ -2,8 +2,9 @@
 
 At 18 states the cost is Python and numpy call overhead (1-3 µs a call on these tiny arrays),
 not flops, so the hot path is written for the number of calls: every sigma point in one batch
-(model.SigmaPropagator), the mean-only maths in plain floats (model.*_one), the linear
-measurement in closed form, LAPACK called directly, whatever depends on dt only cached.
+(model.SigmaPropagator, accel.BatchedAccel), the mean-only maths in plain floats (model.*_one),
+the linear pose measurement in closed form, LAPACK called directly, whatever depends on dt only
+cached.
 `python -m bench.ukf` measures it against StockUKF and checks that both give the same numbers.
 """
 
@@ -13,7 +14,7 @@ import numpy as np
 from scipy.linalg import blas, lapack
 
 from groundstation.config import EstimatorConfig, VehicleConfig
-from groundstation.estimation import model
+from groundstation.estimation import accel, model
 from groundstation.estimation.base import ErrorStateUKF
 from groundstation.estimation.layout import ATT, MEASURED, N_MEAS, N_STATE, POS
 from groundstation.types import Pose
@@ -44,15 +45,18 @@ class ForceEstimator(ErrorStateUKF):
             self._spread = np.zeros((N_STATE, 1 + N_POINTS + N_STATE))  # [x | E]
             self._spread_factor = None
         self._propagator = model.SigmaPropagator(self._params, N_POINTS)
+        self._accel = accel.BatchedAccel(self._params, N_POINTS)
         self._mean_model = model.MeanModel(self._params)
         self._q_terms = model.process_noise_terms(estimator_cfg)
         self._noise = model.DtCache(self._noise_terms)
         self._meas_flat = (MEASURED[:, None] * N_STATE + MEASURED).ravel()  # P[M, M] in P.take
         self._rhs = np.empty((N_MEAS, N_STATE + 1))  # [P[M, :] | innovation]
+        self._rhs_imu = np.empty((accel.N_ACCEL, N_STATE + 1))  # [P_xzᵀ | innovation]
 
     def _params_changed(self) -> None:
         # the propagator's and the look-ahead's dt terms hold drag and T2; Q does not depend on them
         self._propagator.set_params(self._params)
+        self._accel.set_params(self._params)
         self._mean_model = model.MeanModel(self._params)
 
     # ---- predict: the unscented transform of the process model ----------------------------
@@ -61,9 +65,9 @@ class ForceEstimator(ErrorStateUKF):
         Q = t[0] * dt_s + t[1] * dt_s**2 + t[2] * dt_s**3
         return Q, np.linalg.cholesky(Q)
 
-    def _draw_sigma_points(self, x, P) -> np.ndarray:
-        """filterpy's MerweScaledSigmaPoints.sigma_points(x, P), transposed (one point a column),
-        into the propagator's buffer: x, then x ± the rows of U, Uᵀ U = (n + λ) P.
+    def _draw_sigma_points(self, x, P) -> tuple[np.ndarray, np.ndarray]:
+        """(filterpy's MerweScaledSigmaPoints.sigma_points(x, P), transposed (one point a column),
+        in the propagator's buffer: x, then x ± the rows of U; U upper triangular, Uᵀ U = (n + λ) P).
 
         filterpy builds the 37 rows in a Python loop around scipy.linalg.cholesky: 125 µs here.
         The same points from LAPACK's dpotrf (the routine scipy.linalg.cholesky calls, without
@@ -77,7 +81,7 @@ class ForceEstimator(ErrorStateUKF):
         sigmas[:, 0] = x
         np.add(x_col, U.T, out=sigmas[:, 1:N_STATE + 1])
         np.subtract(x_col, U.T, out=sigmas[:, N_STATE + 1:])
-        return sigmas
+        return sigmas, U
 
     def _predict_moments(self, dt_s, thrust_mean, rates_cmd):
         self._draw_sigma_points(self._x, self._P)
@@ -96,7 +100,7 @@ class ForceEstimator(ErrorStateUKF):
         P_new = (d * self._wc) @ d.T + Q
         return x_new, 0.5 * (P_new + P_new.T), q_ref_next
 
-    # ---- update: closed form -----------------------------------------------------------------
+    # ---- updates: the pose in closed form, the accelerometer through the sigma points ----------
     def _update_moments(self, x, P, z):
         # h(x) = x[M] is linear, and the sigma points reproduce the mean and covariance exactly
         # (Σ Wm χ = x, Σ Wc (χ − x)(χ − x)ᵀ = P), so the unscented update is the Kalman update:
@@ -104,29 +108,56 @@ class ForceEstimator(ErrorStateUKF):
         #   P_xz = Σ Wc (χ − x)(χ[M] − z_pred)ᵀ = P[:, M],
         # exactly, not to some order: the unscented transform is exact for a linear function.
         # What remains is round-off (StockUKF re-squares the Cholesky factor), ~1e-15 relative.
-        # With S = L Lᵀ, W = L⁻¹ P[M, :] and u = L⁻¹ν (one triangular solve):
-        #   K ν = P_xz S⁻¹ ν = Wᵀ u,  K S Kᵀ = P_xz S⁻¹ P_xzᵀ = Wᵀ W,  NIS = νᵀ S⁻¹ ν = uᵀ u,
-        # and P − Wᵀ W is exactly symmetric (Wᵀ W is a syrk). cho_solve/solve would give S⁻¹
-        # [P[M, :] | ν] instead, for one more matmul and without the symmetry.
+        # The correction is _correct_with's (cho_solve/solve would give S⁻¹ [P[M, :] | ν]
+        # instead, for one more matmul and without the symmetry).
         if self._failed:  # P is the one the failed predict could not factor: StockUKF fails too
             raise np.linalg.LinAlgError("the filter failed")
         xs = x.tolist()
         innovation = [zi - xs[i] for zi, i in zip(z, _MEASURED)]
         S = P.take(self._meas_flat).reshape(N_MEAS, N_MEAS)
         S += self._R
-        chol, info = lapack.dpotrf(S, lower=1, clean=1, overwrite_a=1)
-        if info != 0:
-            raise np.linalg.LinAlgError("S is not positive definite")
         rhs = self._rhs  # C order: rhs.T is the Fortran array BLAS takes, without a copy
         rhs[:3, :N_STATE] = P[POS]  # P[M, :], M = [POS, ATT]: two slices cost less than a take
         rhs[3:, :N_STATE] = P[ATT]
         rhs[:, N_STATE] = innovation
-        # [Wᵀ; uᵀ] = [P[M, :] | ν]ᵀ L⁻ᵀ by BLAS's dtrsm (LAPACK's dtrtrs is threaded in OpenBLAS,
+        x_new, P_new, nis = self._correct_with(x, P, S, rhs)
+        return x_new, P_new, np.array(innovation), nis
+
+    def _imu_update_moments(self, x, P, z, thrust_m_s2):
+        # h is nonlinear in δθ: filterpy's unscented update, batched. With χ_i − x = ±U_i (the
+        # centre's is 0) and one weight Wc₁ for all the other points,
+        #   P_xz = Σ Wc_i (χ_i − x)(h_i − z_pred)ᵀ = Wc₁ Uᵀ (h₊ − h₋)ᵀ    (z_pred cancels),
+        #   S = Σ Wc_i (h_i − z_pred)(h_i − z_pred)ᵀ + R_imu,
+        # and then the same Kalman correction as a pose's.
+        if self._failed:
+            raise np.linalg.LinAlgError("the filter failed")
+        sigmas, U = self._draw_sigma_points(x, P)
+        h = self._accel.measure(sigmas, self._q_ref, thrust_m_s2)
+        z_pred = h @ self._wm
+        dh = h - z_pred[:, None]
+        S = (dh * self._wc) @ dh.T + self._R_imu
+        rhs = self._rhs_imu
+        rhs[:, :N_STATE] = (self._wc[1] * (h[:, 1:N_STATE + 1] - h[:, N_STATE + 1:])) @ U
+        innovation = z - z_pred
+        rhs[:, N_STATE] = innovation
+        x_new, P_new, nis = self._correct_with(x, P, S, rhs)
+        return x_new, P_new, innovation, nis
+
+    @staticmethod
+    def _correct_with(x, P, S, rhs):
+        """(x + K ν, P − K S Kᵀ, NIS) for K = P_xz S⁻¹, from S and rhs = [P_xzᵀ | ν] (C order).
+        With S = L Lᵀ, W = L⁻¹ P_xzᵀ and u = L⁻¹ν (one triangular solve):
+          K ν = P_xz S⁻¹ ν = Wᵀ u,  K S Kᵀ = P_xz S⁻¹ P_xzᵀ = Wᵀ W,  NIS = νᵀ S⁻¹ ν = uᵀ u,
+        and P − Wᵀ W is exactly symmetric (Wᵀ W is a syrk)."""
+        chol, info = lapack.dpotrf(S, lower=1, clean=1, overwrite_a=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("S is not positive definite")
+        # [Wᵀ; uᵀ] = [P_xzᵀ | ν]ᵀ L⁻ᵀ by BLAS's dtrsm (LAPACK's dtrtrs is threaded in OpenBLAS,
         # and the hand-off to its worker threads stalled for milliseconds on a loaded machine)
         sol = blas.dtrsm(1.0, chol, rhs.T, side=1, lower=1, trans_a=1)
         w_t, u = sol[:N_STATE], sol[N_STATE]
         nis = sum(v * v for v in u.tolist())
-        return x + w_t @ u, P - w_t @ w_t.T, np.array(innovation), nis
+        return x + w_t @ u, P - w_t @ w_t.T, nis
 
     # ---- the mean-only maths in floats ---------------------------------------------------------
     def _look_ahead(self, dt_s, thrust_mean, rates_cmd):

@@ -26,10 +26,12 @@ class EstimatorState(PredictedState):
     """The filter's own estimate, with the force's 1-σ and the filter's health."""
 
     force_sigma_n: np.ndarray  # (3,) per NED axis, from P
-    nis: float  # normalized innovation squared of the last update (χ² with 6 dof when consistent)
+    nis: float  # normalized innovation squared of the last pose update (χ² with 6 dof when consistent)
     healthy: bool  # finite, covariance bounded and positive definite; once false, only initialize() clears it
+    imu_nis: float  # the same of the last accelerometer update (χ² with 3 dof); NaN before the first
 
 
 class UpdateResult(NamedTuple):
-    innovation: np.ndarray  # (6,) [position NED m, attitude FRD rad], measurement minus prediction
+    innovation: np.ndarray  # measurement minus prediction: a pose's (6,) [position NED m, attitude FRD rad],
+    #                         an accelerometer sample's (3,) specific force body FRD m/s²
     nis: float

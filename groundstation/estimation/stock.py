@@ -7,7 +7,7 @@ from __future__ import annotations
 from filterpy.kalman import UnscentedKalmanFilter
 
 from groundstation.config import EstimatorConfig, VehicleConfig
-from groundstation.estimation import model
+from groundstation.estimation import accel, model
 from groundstation.estimation.base import ErrorStateUKF
 from groundstation.estimation.layout import N_MEAS, N_STATE
 
@@ -32,11 +32,19 @@ class StockUKF(ErrorStateUKF):
         return ukf.x.copy(), ukf.P.copy(), q_ref_next
 
     def _update_moments(self, x, P, z):
+        return self._filterpy_update(x, P, z)
+
+    def _imu_update_moments(self, x, P, z, thrust_m_s2):
+        # filterpy takes a per-call measurement function and noise: the accelerometer's
+        return self._filterpy_update(x, P, z, R=self._R_imu, hx=accel.measure, q_ref=self._q_ref,
+                                     thrust_m_s2=thrust_m_s2, params=self._params)
+
+    def _filterpy_update(self, x, P, z, **update_args):
         ukf = self._ukf
         ukf.x, ukf.P = x.copy(), P.copy()
         # filterpy's update reuses the sigma points its predict drew; draw them from this (x, P)
         # so that a second update at the same time, or a reset in between, is handled right
         ukf.sigmas_f = self._points.sigma_points(ukf.x, ukf.P)
-        ukf.update(z)
+        ukf.update(z, **update_args)
         P = 0.5 * (ukf.P + ukf.P.T)  # P − K S Kᵀ drifts from symmetric by round-off
         return ukf.x.copy(), P, ukf.y.copy(), self._nis_of(ukf.y, ukf.S)

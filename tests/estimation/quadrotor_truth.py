@@ -4,7 +4,7 @@ written independently of the estimator's discretisation (continuous-time equatio
 v̇ = g e3 − c R(q) e3 + (f − D v)/m (NED; D the vehicle's own drag per world axis),
 q̇ = ½ q ⊗ (0, ω), ω̇ = (ω_cmd − (ω + b))/T2 + I⁻¹τ (FRD, T2 per axis; b is the onboard gyro's bias,
 which the rate loop sees as a rate offset), ċ = (c_cmd − c)/T1; commands are held constant over each
-control interval.
+control interval. The accelerometer reads Rᵀ(q)(v̇ − g e3), v̇ from these same equations.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation import frames
+from groundstation.estimation import ImuSample
 from groundstation.types import Pose
 
 
@@ -50,10 +51,13 @@ class Quadrotor:
         d[13] = (thrust_cmd - c) / self.thrust_time_constant_s
         return d
 
+    def _state(self) -> np.ndarray:
+        return np.concatenate((self.position_ned_m, self.velocity_ned_m_s, self.q_frd_to_ned,
+                               self.rates_frd_rad_s, [self.thrust_m_s2]))
+
     def step(self, dt_s: float, thrust_cmd_m_s2: float, rates_cmd_frd_rad_s, substeps: int = 4) -> None:
         rates_cmd = np.asarray(rates_cmd_frd_rad_s, float)
-        s = np.concatenate((self.position_ned_m, self.velocity_ned_m_s, self.q_frd_to_ned,
-                            self.rates_frd_rad_s, [self.thrust_m_s2]))
+        s = self._state()
         h = dt_s / substeps
         for _ in range(substeps):
             k1 = self._deriv(s, thrust_cmd_m_s2, rates_cmd)
@@ -64,6 +68,15 @@ class Quadrotor:
             s[6:10] = frames.quat_normalize(s[6:10])
         self.position_ned_m, self.velocity_ned_m_s = s[0:3], s[3:6]
         self.q_frd_to_ned, self.rates_frd_rad_s, self.thrust_m_s2 = s[6:10], s[10:13], float(s[13])
+
+    def specific_force_frd_m_s2(self) -> np.ndarray:
+        """What an ideal accelerometer at the centre of mass reads now: Rᵀ(v̇ − g e3), body FRD."""
+        accel_ned = self._deriv(self._state(), self.thrust_m_s2, np.zeros(3))[3:6]  # v̇ needs no command
+        return frames.rotate(frames.quat_conj(self.q_frd_to_ned), accel_ned - frames.GRAVITY_M_S2 * frames.E3)
+
+    def imu(self, t_s: float, rng: np.random.Generator, sigma_m_s2: float) -> ImuSample:
+        """An accelerometer sample: the ideal specific force plus white noise σ per axis."""
+        return ImuSample(t_s, self.specific_force_frd_m_s2() + rng.normal(0.0, sigma_m_s2, 3))
 
     def pose(self, t_s: float, rng: np.random.Generator, position_sigma_m: float,
              attitude_sigma_rad: float) -> Pose:
@@ -100,16 +113,25 @@ POSE_SIGMA_RAD = np.deg2rad(0.1)
 
 def fly(estimator, vehicle: Quadrotor, duration_s: float, command, rng, rate_hz: float = 100.0,
         position_sigma_m: float = POSE_SIGMA_M, attitude_sigma_rad: float = POSE_SIGMA_RAD,
-        substeps: int = 2):
+        substeps: int = 2, imu_sigma_m_s2: float | None = None):
     """Closed loop from the estimator's time on: each tick `command(t_s, vehicle)` gives
     (thrust m/s², rates FRD) held over the tick, truth steps, the estimator predicts with those
-    inputs and fuses the new pose. Yields (t_s, vehicle, estimator state) after every update."""
+    inputs and fuses the new pose. With `imu_sigma_m_s2` (0: ideal) it also fuses an accelerometer
+    sample half a tick before each pose, predicting to it first, as the loop does (imu.py).
+    Yields (t_s, vehicle, estimator state) after every pose update."""
     dt_s = 1.0 / rate_hz
     t0_s = estimator.t_s
     for k in range(1, int(round(duration_s * rate_hz)) + 1):
         t_s = t0_s + k * dt_s
         thrust, rates = command(t_s - dt_s, vehicle)
-        vehicle.step(dt_s, thrust, rates, substeps)
+        if imu_sigma_m_s2 is None:
+            vehicle.step(dt_s, thrust, rates, substeps)
+        else:
+            half = max(1, substeps // 2)  # the same RK4 step as without the sample
+            vehicle.step(0.5 * dt_s, thrust, rates, half)
+            estimator.predict(t_s - 0.5 * dt_s, thrust, rates)
+            estimator.update_imu(vehicle.imu(t_s - 0.5 * dt_s, rng, imu_sigma_m_s2))
+            vehicle.step(0.5 * dt_s, thrust, rates, max(1, substeps - half))
         estimator.predict(t_s, thrust, rates)
         estimator.update(vehicle.pose(t_s, rng, position_sigma_m, attitude_sigma_rad))
         yield t_s, vehicle, estimator.state()

@@ -24,13 +24,15 @@ def _assert_same(fast, stock):
     assert np.max(np.abs(P_a - P_b) / np.outer(sigma, sigma)) <= RTOL
 
 
-@pytest.mark.parametrize("vehicle_model", ["default", "drag+T2"])
+@pytest.mark.parametrize("vehicle_model", ["default", "drag+T2", "drag+T2, IMU"])
 def test_batched_filter_matches_filterpy_reference(cfg, vehicle_model):
     """Irregular steps, turning through ±π; "drag+T2": a vehicle with rotor drag and per-axis rate
-    loops, which both filters are told about at run time, some way into the flight."""
+    loops, which both filters are told about at run time, some way into the flight; "IMU": an
+    accelerometer sample (0.3 m/s² noise) fused somewhere between every two poses."""
     rng = np.random.default_rng(11)
     vehicle = Quadrotor.from_config(cfg.vehicle)
-    if vehicle_model == "drag+T2":
+    imu = "IMU" in vehicle_model
+    if "drag+T2" in vehicle_model:
         vehicle.drag_ns_per_m, vehicle.rate_time_constant_s = DRAG_NS_PER_M, RATE_T2_FRD_S
     fast, stock = ForceEstimator(cfg.vehicle, cfg.estimator), StockUKF(cfg.vehicle, cfg.estimator)
     first = vehicle.pose(0.0, rng, 1e-3, 0.01)
@@ -41,14 +43,26 @@ def test_batched_filter_matches_filterpy_reference(cfg, vehicle_model):
         dt_s = rng.uniform(0.004, 0.02)  # irregular mocap timing
         thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
         rates = rng.normal(0.0, 1.0, 3) + np.array([0.0, 0.0, 3.0])  # keeps turning through ±π in yaw
-        if k == 30 and vehicle_model == "drag+T2":
+        if k == 30 and "drag+T2" in vehicle_model:
             for f in (fast, stock):
                 f.set_drag(DRAG_NS_PER_M)
                 f.set_rate_time_constants(RATE_T2_FRD_S)
         if k % 40 == 0:
             vehicle.force_ned_n = rng.normal(0.0, 1.0, 3)
             vehicle.torque_frd_nm = rng.normal(0.0, 0.01, 3)
-        vehicle.step(dt_s, thrust, rates, substeps=1)
+        if imu:
+            share = rng.uniform(0.2, 0.8)
+            vehicle.step(share * dt_s, thrust, rates, substeps=1)
+            sample = vehicle.imu(t_s + share * dt_s, rng, 0.3)
+            for f in (fast, stock):
+                f.predict(sample.t_s, thrust, rates)
+            r_fast, r_stock = fast.update_imu(sample), stock.update_imu(sample)
+            np.testing.assert_allclose(r_fast.innovation, r_stock.innovation, rtol=1e-6, atol=1e-12)
+            assert abs(r_fast.nis - r_stock.nis) <= 1e-6 * r_stock.nis
+            _assert_same(fast, stock)
+            vehicle.step((1.0 - share) * dt_s, thrust, rates, substeps=1)
+        else:
+            vehicle.step(dt_s, thrust, rates, substeps=1)
         t_s += dt_s
         yaw_turned_rad += 3.0 * dt_s
         for f in (fast, stock):

@@ -8,7 +8,7 @@ from filterpy.kalman import MerweScaledSigmaPoints
 from scipy.linalg import expm
 
 from groundstation import frames
-from groundstation.estimation import ForceEstimator, StockUKF, model
+from groundstation.estimation import ForceEstimator, StockUKF, accel, model
 from groundstation.estimation.estimator import N_POINTS
 from groundstation.estimation.layout import ATT, FORCE, MEASURED, N_STATE, POS, RATES, TORQUE, VEL
 from groundstation.estimation.model import drag_factors
@@ -84,6 +84,45 @@ def test_closed_form_update_equals_the_unscented_update(cfg, seed):
     assert np.array_equal(P_a, P_a.T)  # exactly: the next Cholesky reads one half
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_batched_accelerometer_update_equals_filterpys(cfg, seed):
+    """The accelerometer's update through the sigma points (nonlinear in δθ) against filterpy's
+    update with hx = accel.measure, R = R_imu: priors from tight to wide (δθ σ up to 0.5 rad),
+    a vehicle with drag, thrust off hover."""
+    rng = np.random.default_rng(100 + seed)
+    fast, stock = _pair(cfg)
+    for f in (fast, stock):
+        f.set_drag(DRAG_NS_PER_M)
+    sigmas = _prior_sigmas(rng, cfg.estimator)
+    sigmas[ATT] *= 10.0 ** rng.uniform(0.0, 2.5, 3)
+    P = _random_covariance(rng, sigmas)
+    x = _random_state(rng)
+    thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
+    z = accel.measure(x, fast._q_ref, thrust, fast.params) + rng.normal(0.0, 0.5, 3)
+    x_a, P_a, nu_a, nis_a = fast._imu_update_moments(x.copy(), P.copy(), z.copy(), thrust)
+    x_b, P_b, nu_b, nis_b = stock._imu_update_moments(x.copy(), P.copy(), z.copy(), thrust)
+    _assert_moments_equal(x_a, P_a, x_b, P_b)
+    np.testing.assert_allclose(nu_a, nu_b, rtol=RTOL, atol=1e-13)
+    assert nis_a == pytest.approx(nis_b, rel=RTOL)
+    assert np.array_equal(P_a, P_a.T)
+    assert np.all(np.linalg.eigvalsh(P_a) > 0.0)
+
+
+@pytest.mark.parametrize("seed,scale", [(0, 1.0), (1, 30.0), (2, 0.0)])
+def test_batched_accelerometer_is_measure(cfg, seed, scale):
+    """BatchedAccel against accel.measure point by point: δθ from zero (exactly, on some points)
+    to ~1.5 rad, any q_ref, drag on every axis."""
+    rng = np.random.default_rng(seed)
+    params = _params(cfg, "drag+T2")
+    points = _random_state(rng, scale)[:, None] + rng.normal(0.0, 0.3, (N_STATE, N_POINTS)) * (scale + 1e-3)
+    points[ATT, 1:5] = 0.0
+    q_ref = frames.quat_from_euler(*rng.uniform(-np.pi, np.pi, 3))
+    thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
+    got = accel.BatchedAccel(params, N_POINTS).measure(points, q_ref, thrust)
+    want = np.array([accel.measure(p, q_ref, thrust, params) for p in points.T]).T
+    assert np.all(np.abs(got - want) <= 1e-12 * (np.abs(want) + 1.0))
+
+
 def test_update_of_an_indefinite_innovation_covariance_is_refused(cfg):
     fast, _ = _pair(cfg)
     with pytest.raises(np.linalg.LinAlgError):
@@ -98,7 +137,7 @@ def test_sigma_points_are_filterpys(cfg, seed):
     x = _random_state(rng)
     e = cfg.estimator
     expected = MerweScaledSigmaPoints(N_STATE, e.sigma_alpha, e.sigma_beta, e.sigma_kappa).sigma_points(x, P)
-    got = fast._draw_sigma_points(x, P).T
+    got = fast._draw_sigma_points(x, P)[0].T
     spread = np.sqrt(np.diag(P)) * 10.0  # the points are x ± up to √(n + λ) σ
     assert np.all(np.abs(got - expected) <= 1e-12 * (np.abs(x) + spread))
 

@@ -11,8 +11,9 @@ from groundstation.estimation import ForceEstimator
 from quadrotor_truth import DRAG_NS_PER_M, POSE_SIGMA_M, POSE_SIGMA_RAD, RATE_T2_FRD_S, Quadrotor, hover_command
 
 
-def _fly_told_and_blind(cfg, drag_ns_per_m, rate_t2_frd_s, seconds=12.0):
-    """(true velocity NED m/s, f̂ NED N told, f̂ blind, τ̂ FRD N·m told, τ̂ blind) after the first second."""
+def _fly_told_and_blind(cfg, drag_ns_per_m, rate_t2_frd_s, seconds=12.0, imu=False):
+    """(true velocity NED m/s, f̂ NED N told, f̂ blind, τ̂ FRD N·m told, τ̂ blind) after the first
+    second; with `imu` an accelerometer sample (0.3 m/s²) is fused half a tick before each pose."""
     rng = np.random.default_rng(1)
     vehicle = Quadrotor.from_config(cfg.vehicle)
     vehicle.drag_ns_per_m, vehicle.rate_time_constant_s = drag_ns_per_m, rate_t2_frd_s
@@ -28,7 +29,15 @@ def _fly_told_and_blind(cfg, drag_ns_per_m, rate_t2_frd_s, seconds=12.0):
         if k % 200 == 0:
             hold = np.array([1.0, -1.0, -0.5]) * (1 if (k // 200) % 2 else -1)
         thrust, rates = hover_command(vehicle, hold, yaw_rad=0.8 * np.sin(0.5 * t_s))
-        vehicle.step(0.01, thrust, rates)
+        if imu:  # the accelerometer feels the drag too: h has it
+            vehicle.step(0.005, thrust, rates, 1)
+            sample = vehicle.imu(t_s - 0.005, rng, 0.3)
+            for est in (told, blind):
+                est.predict(sample.t_s, thrust, rates)
+                est.update_imu(sample)
+            vehicle.step(0.005, thrust, rates, 1)
+        else:
+            vehicle.step(0.01, thrust, rates)
         pose = vehicle.pose(t_s, rng, POSE_SIGMA_M, POSE_SIGMA_RAD)
         for est in (told, blind):
             est.predict(t_s, thrust, rates)
@@ -43,8 +52,9 @@ def _rms(a):
     return np.sqrt(np.mean(a**2, axis=0))
 
 
-def test_modelled_drag_is_not_read_as_an_external_force(cfg):
-    velocity, f_told, f_blind, _, _ = _fly_told_and_blind(cfg, DRAG_NS_PER_M, np.full(3, 0.05))
+@pytest.mark.parametrize("imu", [False, True], ids=["poses", "poses+IMU"])
+def test_modelled_drag_is_not_read_as_an_external_force(cfg, imu):
+    velocity, f_told, f_blind, _, _ = _fly_told_and_blind(cfg, DRAG_NS_PER_M, np.full(3, 0.05), imu=imu)
     assert np.abs(velocity).max(axis=0)[:2].min() > 1.0  # it really flew at over 1 m/s
     for axis in range(3):
         blind_slope = np.polyfit(velocity[:, axis], f_blind[:, axis], 1)[0]
