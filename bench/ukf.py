@@ -2,9 +2,11 @@
 
 Both filters get identical inputs: a simulated 100 Hz hover flight (the simulator package's rigid
 body, sim_bridge.dynamics.Quadrotor, flown by a simple hover controller on the true state, with the
-external force and torque changing every 2 s so the force states move) and noisy mocap poses
-(0.5 mm, 0.1° per axis), all precomputed so that only the filters are timed. Reports median and
-p99 of one predict+update, the speed-up, and how far apart the two filters end up over the run.
+external force and torque changing every 2 s so the force states move), noisy mocap poses
+(0.5 mm, 0.1° per axis) and accelerometer samples half a period before each pose (the simulator's
+ideal specific force plus 0.3 m/s²), all precomputed so that only the filters are timed. Reports
+median and p99 of one predict+update per pose, without and with the accelerometer (then one step
+is predict+update_imu+predict+update), the speed-up, and how far apart the two filters end up.
 `loop_step_cost` times the whole ControlLoop.step against the simulator on an injected clock.
 
     python -m bench.ukf [steps]
@@ -20,7 +22,7 @@ import time
 import numpy as np
 
 from groundstation import config, frames
-from groundstation.estimation import ForceEstimator, StockUKF
+from groundstation.estimation import ForceEstimator, ImuSample, StockUKF
 from groundstation.loop import ControlLoop
 from groundstation.types import LandedState, Mode, Pose, VehicleStatus
 from sim_bridge.dynamics import Quadrotor, quat_wxyz_from_matrix, thrust_n_from_norm
@@ -30,6 +32,7 @@ from sim_bridge.params import load_config
 RATE_HZ = 100.0
 POSITION_SIGMA_M = 0.0005
 ATTITUDE_SIGMA_RAD = math.radians(0.1)
+ACCEL_SIGMA_M_S2 = 0.3
 CHANGE_EVERY_STEPS = 200  # a new external force and torque, and a new hold point
 TOLERANCE = 1e-9
 
@@ -57,7 +60,8 @@ def _hover_command(quad: Quadrotor, hold_ned_m: np.ndarray, yaw_rad: float) -> t
 
 
 def flight(steps: int, seed: int = 0):
-    """(first pose, [(t_s, thrust m/s², rates FRD, pose)] per step) of a simulated 100 Hz flight."""
+    """(first pose, [(t_s, thrust m/s², rates FRD, pose, IMU sample half a step earlier)] per step)
+    of a simulated 100 Hz flight."""
     rng = np.random.default_rng(seed)
     params = load_config(None).vehicle
     quad = Quadrotor(params, position_ned_m=(0.0, 0.0, -1.0), thrust_n=params.mass_kg * frames.GRAVITY_M_S2)
@@ -76,20 +80,26 @@ def flight(steps: int, seed: int = 0):
             quad.set_external(rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.005, 3))
         thrust, rates = _hover_command(quad, hold, yaw_rad=0.5 * t_s)
         quad.set_command(_thrust_norm(params, thrust * params.mass_kg), rates)
-        quad.advance(1.0 / RATE_HZ)
-        rows.append((t_s, thrust, rates, pose(t_s)))
+        quad.advance(0.5 / RATE_HZ)
+        imu = ImuSample(t_s - 0.5 / RATE_HZ, quad.specific_force_frd_m_s2 + rng.normal(0.0, ACCEL_SIGMA_M_S2, 3))
+        quad.advance(0.5 / RATE_HZ)
+        rows.append((t_s, thrust, rates, pose(t_s), imu))
     return first, rows
 
 
-def _fly(estimator, first, rows):
-    """(seconds per predict+update, means (steps, 19), covariances (steps, 18, 18))."""
+def _fly(estimator, first, rows, imu: bool):
+    """(seconds per pose step, means (steps, 19), covariances (steps, 18, 18)); a pose step is
+    predict+update, with `imu` predict+update_imu to the sample first."""
     estimator.initialize(first)
     step_s, means, covs = np.empty(len(rows)), [], []
     gc.collect()
     gc.disable()  # a collection inside a timed step would be the collector's cost, not the filter's
     try:
-        for i, (t_s, thrust, rates, pose) in enumerate(rows):
+        for i, (t_s, thrust, rates, pose, sample) in enumerate(rows):
             start = time.perf_counter()
+            if imu:
+                estimator.predict(sample.t_s, thrust, rates)
+                estimator.update_imu(sample)
             estimator.predict(t_s, thrust, rates)
             estimator.update(pose)
             step_s[i] = time.perf_counter() - start
@@ -103,28 +113,36 @@ def _fly(estimator, first, rows):
 
 
 def run(steps: int = 2000) -> dict:
-    """Both filters over the same `steps`-step flight: timings (ms) and their largest difference."""
+    """Both filters over the same `steps`-step flight, without and with the accelerometer: timings
+    (ms) and their largest difference (max_rel_diff_*: the worse of the two runs)."""
     cfg = config.load()
     first, rows = flight(steps)
-    t_a, x_a, P_a = _fly(StockUKF(cfg.vehicle, cfg.estimator), first, rows)
-    t_b, x_b, P_b = _fly(ForceEstimator(cfg.vehicle, cfg.estimator), first, rows)
-    sigma = np.sqrt(np.einsum("kii->ki", P_a))
-    # means relative to their size (floored at 1e-3 so zero states don't divide by zero),
-    # covariances relative to σ_i σ_j, so metres, radians and newtons all count alike
-    mean_diff = float(np.max(np.abs(x_b - x_a) / (np.abs(x_a) + 1e-3)))
-    cov_diff = float(np.max(np.abs(P_b - P_a) / np.einsum("ki,kj->kij", sigma, sigma)))
-    ms_a, ms_b = t_a * 1e3, t_b * 1e3
-    return {
-        "steps": steps,
-        "stock_median_ms": float(np.median(ms_a)),
-        "stock_p99_ms": float(np.percentile(ms_a, 99)),
-        "project_median_ms": float(np.median(ms_b)),
-        "project_p99_ms": float(np.percentile(ms_b, 99)),
-        "ukf_speedup": float(np.median(ms_a) / np.median(ms_b)),
-        "max_rel_diff_mean": mean_diff,
-        "max_rel_diff_cov": cov_diff,
-        "equal": bool(mean_diff <= TOLERANCE and cov_diff <= TOLERANCE),
-    }
+    out = {"steps": steps}
+    diffs = []  # (mean, covariance) per run
+    for suffix, imu in (("", False), ("_imu", True)):
+        t_a, x_a, P_a = _fly(StockUKF(cfg.vehicle, cfg.estimator), first, rows, imu)
+        t_b, x_b, P_b = _fly(ForceEstimator(cfg.vehicle, cfg.estimator), first, rows, imu)
+        sigma = np.sqrt(np.einsum("kii->ki", P_a))
+        # means relative to their size (floored at 1e-3 so zero states don't divide by zero),
+        # covariances relative to σ_i σ_j, so metres, radians and newtons all count alike
+        mean_diff = float(np.max(np.abs(x_b - x_a) / (np.abs(x_a) + 1e-3)))
+        cov_diff = float(np.max(np.abs(P_b - P_a) / np.einsum("ki,kj->kij", sigma, sigma)))
+        diffs.append((mean_diff, cov_diff))
+        ms_a, ms_b = t_a * 1e3, t_b * 1e3
+        out.update({
+            f"stock{suffix}_median_ms": float(np.median(ms_a)),
+            f"stock{suffix}_p99_ms": float(np.percentile(ms_a, 99)),
+            f"project{suffix}_median_ms": float(np.median(ms_b)),
+            f"project{suffix}_p99_ms": float(np.percentile(ms_b, 99)),
+            f"max_rel_diff_mean{suffix or '_pose'}": mean_diff,
+            f"max_rel_diff_cov{suffix or '_pose'}": cov_diff,
+        })
+    out["ukf_speedup"] = out["stock_median_ms"] / out["project_median_ms"]
+    out["ukf_speedup_imu"] = out["stock_imu_median_ms"] / out["project_imu_median_ms"]
+    out["max_rel_diff_mean"] = max(d[0] for d in diffs)  # the worse of the two: the target's
+    out["max_rel_diff_cov"] = max(d[1] for d in diffs)
+    out["equal"] = bool(out["max_rel_diff_mean"] <= TOLERANCE and out["max_rel_diff_cov"] <= TOLERANCE)
+    return out
 
 
 def loop_step_cost(steps: int = 2000, seed: int = 0) -> dict:
@@ -191,9 +209,11 @@ def loop_step_cost(steps: int = 2000, seed: int = 0) -> dict:
 def table(result: dict) -> str:
     """The result of run() (and of loop_step_cost, merged in) as a small aligned text table."""
     r = result
-    rows = [("filter", "median ms", "p99 ms"),
+    rows = [("filter, per pose", "median ms", "p99 ms"),
             ("StockUKF (filterpy)", f"{r['stock_median_ms']:.3f}", f"{r['stock_p99_ms']:.3f}"),
-            ("ForceEstimator", f"{r['project_median_ms']:.3f}", f"{r['project_p99_ms']:.3f}")]
+            ("ForceEstimator", f"{r['project_median_ms']:.3f}", f"{r['project_p99_ms']:.3f}"),
+            ("StockUKF + 1 IMU update", f"{r['stock_imu_median_ms']:.3f}", f"{r['stock_imu_p99_ms']:.3f}"),
+            ("ForceEstimator + 1 IMU update", f"{r['project_imu_median_ms']:.3f}", f"{r['project_imu_p99_ms']:.3f}")]
     if "loop_median_ms" in r:
         rows.append(("ControlLoop.step", f"{r['loop_median_ms']:.3f}", f"{r['loop_p99_ms']:.3f}"))
     w0, w1, w2 = (max(len(row[i]) for row in rows) for i in range(3))
@@ -202,9 +222,9 @@ def table(result: dict) -> str:
     lines += [
         "",
         f"steps                     {r['steps']}",
-        f"speed-up (median)         {r['ukf_speedup']:.1f}x",
-        f"max rel. diff, mean       {r['max_rel_diff_mean']:.2e}",
-        f"max rel. diff, covariance {r['max_rel_diff_cov']:.2e}",
+        f"speed-up (median)         {r['ukf_speedup']:.1f}x, with IMU {r['ukf_speedup_imu']:.1f}x",
+        f"max rel. diff, mean       {r['max_rel_diff_mean_pose']:.2e}, with IMU {r['max_rel_diff_mean_imu']:.2e}",
+        f"max rel. diff, covariance {r['max_rel_diff_cov_pose']:.2e}, with IMU {r['max_rel_diff_cov_imu']:.2e}",
         f"equal (<= {TOLERANCE:g})          {'yes' if r['equal'] else 'NO'}",
     ]
     return "\n".join(lines)
