@@ -35,6 +35,7 @@ class ForceEstimator(ErrorStateUKF):
         self._sigma_scale = lambda_ + N_STATE  # the points are x ± the rows of chol((n + λ) P)
         wm, wc = points.Wm, points.Wc
         self._wm, self._wc = wm.copy(), wc.copy()
+        assert np.all(wc[1:] == wc[1])  # Merwe's: one weight for all but the centre (the IMU update uses it)
         # filterpy's unscented_transform is x = Σ Wm χ, P = Σ Wc (χ − x)(χ − x)ᵀ + Q. With Wc ≥ 0
         # (the shipped tuning) that is P = E Eᵀ, E = [(χ − x) diag(√Wc) | chol(Q)], and both x
         # and the centred, weighted points come from one matmul: χ [Wm | (I − Wm 1ᵀ) diag(√Wc)].

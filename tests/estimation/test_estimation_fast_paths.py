@@ -259,7 +259,8 @@ def test_dt_cache_builds_once_per_dt_and_forgets_the_oldest():
 
 
 def test_negative_weights_take_the_general_unscented_transform(cfg):
-    """alpha = 0.5 makes W0 negative: no square-root weights, the plain weighted sum instead."""
+    """alpha = 0.5 makes W0 negative: no square-root weights, the plain weighted sum instead (and
+    the accelerometer's update, which does not depend on the centre's weight being ≥ 0)."""
     e = dataclasses.replace(cfg.estimator, sigma_alpha=0.5)
     fast, stock = _pair(cfg, e)
     assert not fast._sqrt_weights
@@ -271,9 +272,13 @@ def test_negative_weights_take_the_general_unscented_transform(cfg):
     for _ in range(60):
         t_s += 0.01
         thrust, rates = frames.GRAVITY_M_S2 + rng.normal(0.0, 0.5), rng.normal(0.0, 0.3, 3)
-        vehicle.step(0.01, thrust, rates, substeps=1)
+        vehicle.step(0.005, thrust, rates, substeps=1)
+        sample = vehicle.imu(t_s - 0.005, rng, 0.3)
+        vehicle.step(0.005, thrust, rates, substeps=1)
         pose = vehicle.pose(t_s, rng, 5e-4, 0.002)
         for f in (fast, stock):
+            f.predict(sample.t_s, thrust, rates)
+            f.update_imu(sample)
             f.predict(t_s, thrust, rates)
             f.update(pose)
         a, b = fast.state(), stock.state()
