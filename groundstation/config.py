@@ -134,6 +134,7 @@ class LinkConfig:
     heartbeat_timeout_s: float = _range(0.1, 120.0)
     forward_odometry: bool = field()
     telemetry_hz: float = _range(0.0, 1000.0)
+    imu_hz: float = _range(1.0, 1000.0)
     signing_key_file: str = field()  # "" = no MAVLink 2 signing
 
     def __post_init__(self) -> None:

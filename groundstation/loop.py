@@ -21,7 +21,7 @@ from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
 from groundstation.control.torque_compensation import TorqueCompensation
-from groundstation.estimation import ForceEstimator
+from groundstation.estimation import ForceEstimator, ImuQueue, ImuSample
 from groundstation.identification import flight_id
 from groundstation.identification.hover import HoverTracker
 from groundstation.identification.thrust_curve import ThrustCurve
@@ -37,6 +37,7 @@ LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle st
 HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
 FORCE_SETTLE_S = 0.3  # after lift-off, before the force estimate is read as thrust-model error
 NOISE_SKIP_S = 0.5  # the start of the calibration, where the estimate still settles, is not noise
+MIN_IMU_SAMPLES = 50  # accelerometer samples of the hover calibration it takes to measure their noise
 FAILSAFE_THRUST_OF_G = 0.95  # sinks at about 0.5 m/s²: from 1 m it touches down at ~1 m/s
 
 
@@ -122,6 +123,8 @@ class ControlLoop:
                                                        cfg.controller.torque_compensation_max_rad_s)
         self.force_offset_ned_n = np.zeros(3)
         self._history = CommandHistory()
+        self.imu = ImuQueue(cfg.estimator)  # accelerometer samples waiting for the pose after them
+        self._imu_innovations: list[np.ndarray] = []  # in the hover calibration: what the accelerometer's noise is
         self._est_t_s: float | None = None
         self._last_pose_t_s = -math.inf
         self._last_step_s: float | None = None
@@ -532,6 +535,10 @@ class ControlLoop:
         if self._guard.touched_wall(now_s, touched or self.envelope.at_wall(a.position_ned_m)):
             self.events.append((now_s, "reference at the geofence: " + _fmt(a.position_ned_m)))
 
+    @property
+    def _calibrating_hover(self) -> bool:
+        return self.mode == Mode.CALIBRATING and self._ident is None and self._calibrated_at is None
+
     def _finish_calibration(self, now_s: float) -> None:
         times = np.array([t for t, _, _ in self._calib])
         forces = np.array([f for _, f, _ in self._calib])
@@ -549,6 +556,13 @@ class ControlLoop:
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))
         steady = times >= times[0] + min(NOISE_SKIP_S, 0.5 * (times[-1] - times[0]))
         self.noise_floor = noise_floor.measure(times[steady], forces[steady], self.switching.cfg.dwell_s)
+        if len(self._imu_innovations) > MIN_IMU_SAMPLES:
+            # in hover, on the calibrated model, the innovations are the accelerometer's own noise
+            # (vibration mostly, which no datasheet gives): the filter weighs it by what it is
+            sigma = np.sqrt(np.mean(np.square(self._imu_innovations), axis=0))
+            self.estimator.set_accel_noise(sigma)
+            self.events.append((now_s, "accelerometer noise measured in hover: " + _fmt(sigma) + " m/s² (FRD)"))
+        self._imu_innovations = []
         self.events.append((now_s, self.noise_floor.summary()))
         verdict = self.noise_floor.verdict(self.switching.cfg.threshold_n)
         if verdict is not None and self.admittance_enabled:
@@ -576,9 +590,24 @@ class ControlLoop:
         self.estimator.set_rate_time_constants(np.array(rates))
         self._torque_to_rate = np.array(rates) / np.asarray(self.cfg.vehicle.inertia_kg_m2)
 
+    def on_imu(self, sample: ImuSample) -> None:
+        """An accelerometer sample (our clock, body FRD m/s²): fused in time order with the poses."""
+        self.imu.push(sample)
+
+    def _fuse_imu_until(self, t_s: float) -> None:
+        """Predict to each waiting accelerometer sample taken before t_s and fuse it, oldest first."""
+        for sample in self.imu.due(t_s, self._est_t_s):
+            u, w = self._history.mean(self._est_t_s, sample.t_s)
+            self.estimator.predict(sample.t_s, self.thrust.accel_m_s2(u), w)
+            innovation, _ = self.estimator.update_imu(sample)
+            self._est_t_s = sample.t_s
+            if self._calibrating_hover:
+                self._imu_innovations.append(innovation)
+
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),
         so the controller flies on a prediction that is integrated finely rather than extrapolated."""
+        self._fuse_imu_until(now_s)
         u, w = self._history.mean(self._est_t_s, now_s)
         self.estimator.predict(now_s, self.thrust.accel_m_s2(u), w)
         self._est_t_s = now_s
@@ -594,6 +623,7 @@ class ControlLoop:
         if self._est_t_s is None:
             self.estimator.initialize(pose, pose.t_s)
         else:
+            self._fuse_imu_until(pose.t_s)
             u, w = self._history.mean(self._est_t_s, pose.t_s)
             self.estimator.predict(pose.t_s, self.thrust.accel_m_s2(u), w)
             _, self._nis = self.estimator.update(pose)

@@ -19,6 +19,7 @@ from groundstation.config import Config
 PUSH_EPS_N = 1e-6
 SETTLE_AFTER_PUSH_S = 3.0
 HOLD_WINDOW_S = 10.0
+HOLD_SETTLE_S = 1.5
 PLATEAU_FRACTION = 0.98
 SWITCH_WINDOW_S = 0.2  # the body-rate command around a switch is judged within this of it
 
@@ -114,7 +115,11 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         after = np.flatnonzero((tt > b) & (np.linalg.norm(ref_v, axis=1) < 0.01) & (mode_truth == "position"))
         if not after.size:
             continue
-        s = after[0]
+        # the vehicle still closes its tracking lag on the stopped reference for a moment: that is
+        # not a drift, so the hold is judged from HOLD_SETTLE_S after the reference stopped
+        s = int(np.searchsorted(tt, tt[after[0]] + HOLD_SETTLE_S))
+        if s >= len(tt):
+            continue
         window = (tt >= tt[s]) & (tt <= tt[s] + HOLD_WINDOW_S) & (mode_truth == "position")
         for ps, _ in pushes:
             if ps > tt[s]:

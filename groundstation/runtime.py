@@ -28,6 +28,7 @@ from groundstation.types import Mode
 STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 wants > 2 Hz for 1 s before it accepts OFFBOARD
 MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_ACCEPTED = 511, 0
 TRIMMED_STREAMS = ((30, "ATTITUDE"), (31, "ATTITUDE_QUATERNION"), (32, "LOCAL_POSITION_NED"))  # MAVLink ids
+HIGHRES_IMU_ID = 105
 
 
 class FlightError(RuntimeError):
@@ -90,6 +91,8 @@ class Runtime:
         await self._adopt_vehicle_params()
         if self.cfg.link.telemetry_hz > 0 and not hasattr(self.mocap, "bind_link"):
             self._spawn(self._trim_telemetry(self.cfg.link.telemetry_hz))
+        if self.cfg.estimator.imu_fusion:
+            self._spawn(self._stream_imu(self.cfg.link.imu_hz))
         # what exists by now (modules, config, tables) lives as long as the process: out of the
         # collector's generations, so an occasional full collection in the middle of a tick costs
         # microseconds instead of ~20 ms (measured with the daemon's imports), and gen-1 ones ~0.5 ms less
@@ -288,6 +291,17 @@ class Runtime:
         refused = [name for _, name in TRIMMED_STREAMS if name not in names]
         self._event(f"telemetry {', '.join(names) or 'none'} at {rate_hz:g} Hz"
                     + (f" ({', '.join(refused)} refused by the vehicle)" if refused else ""))
+
+    async def _stream_imu(self, rate_hz: float) -> None:
+        """The vehicle's accelerometer into the estimator ([estimator] imu_fusion): HIGHRES_IMU asked
+        for at `rate_hz`, each sample handed to the loop on our clock."""
+        if not hasattr(self.link, "on_imu"):
+            self._event("imu_fusion: this link kind does not stream HIGHRES_IMU; poses only")
+            return
+        self.link.on_imu = self.loop.on_imu
+        result = await self.link.command(MAV_CMD_SET_MESSAGE_INTERVAL, HIGHRES_IMU_ID, 1e6 / rate_hz)
+        self._event(f"accelerometer fusion: HIGHRES_IMU at {rate_hz:g} Hz"
+                    + ("" if result == MAV_RESULT_ACCEPTED else " (rate refused by the vehicle: at its own rate)"))
 
     async def _ask_px4_land(self) -> None:
         ok = await self.link.land()

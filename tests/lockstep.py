@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation.config import Config
+from groundstation.estimation import ImuSample
 from groundstation.loop import ControlLoop
 from groundstation.report import evaluate_columns
 from groundstation.types import LandedState, Mode, Pose, VehicleStatus
@@ -61,6 +62,7 @@ class Trace:
 
 
 WATCHDOG_S = 0.015
+IMU_PERIOD_S, IMU_LATENCY_S = 0.01, 0.003  # HIGHRES_IMU at 100 Hz over a link a little faster than the mocap
 
 
 class Lockstep:
@@ -84,6 +86,8 @@ class Lockstep:
         self.manual_force_ned_n = np.zeros(3)
         self.mocap_on = True  # a test switches the mocap off to fly a mocap loss
         self._last_tick_s = 0.0
+        self._next_imu_s = IMU_PERIOD_S
+        self._imu_pending: list[ImuSample] = []
 
     def run_until(self, t_end_s: float, stop=None) -> None:
         """Advance to t_end (or until stop(self) is true), ticking the loop on every mocap frame."""
@@ -97,6 +101,14 @@ class Lockstep:
                 frame = self.mocap.capture(self.t_s, self.quad.position_ned_m, self.quad.r_frd_to_ned)
                 pose = Pose(frame.capture_t_s, np.array(frame.position_ned_m), np.array(frame.quat_wxyz), "quad1")
                 self._pending.append((frame.send_t_s, pose))
+            if self.t_s + 1e-9 >= self._next_imu_s:  # HIGHRES_IMU, as the link would hand it over
+                self._next_imu_s += IMU_PERIOD_S
+                q = self.quad
+                accel = self.vehicle_model.imu.read_accel(q.specific_force_floats(), q.rotor_angle_rad,
+                                                          q.mean_rotor_speed_rad_s, IMU_PERIOD_S)
+                self._imu_pending.append(ImuSample(self.t_s, np.array(accel)))
+            while self._imu_pending and self._imu_pending[0].t_s + IMU_LATENCY_S <= self.t_s + 1e-9:
+                self.loop.on_imu(self._imu_pending.pop(0))
             while self._pending and self._pending[0][0] <= self.t_s + 1e-9:
                 _, pose = self._pending.pop(0)
                 if self.mocap_on:

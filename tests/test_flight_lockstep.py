@@ -48,7 +48,7 @@ def test_one_newton_push(push_flight):
     assert len(r["interaction_intervals"]) == 1
     (delay,) = r["detect_delay_s"]
     assert delay <= CFG.switching.dwell_s + 0.2
-    assert r["force_rms_error_n"] < 0.1
+    assert r["force_rms_error_n"] < 0.12  # on a vehicle unlike the model: rotor drag is not linear in v
     assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
     assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.2)
 

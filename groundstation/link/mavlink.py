@@ -36,7 +36,9 @@ from groundstation.config import Config  # noqa: E402
 from groundstation.link import px4  # noqa: E402
 from groundstation.link.base import odometry_pose_covariance  # noqa: E402
 from groundstation.link.signing import Signing, read_key  # noqa: E402
+from groundstation.estimation.imu import ImuSample  # noqa: E402
 from groundstation.link.timesync import VehicleClock  # noqa: E402
+from groundstation.mocap.clock import RemoteClock  # noqa: E402
 from groundstation.types import Command, LandedState, Pose, VehicleStatus  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -286,6 +288,8 @@ class MavlinkLink:
         self._odo_cov = odometry_pose_covariance(cfg, math.nan)
         self._odo_tail = _odometry_tail(self._odo_cov)
         self.clock = VehicleClock()  # the vehicle's boot clock (time_boot_ms, time_usec) against time.monotonic()
+        self._imu_clock = RemoteClock()  # until TIMESYNC has answered: the fastest arrival
+        self.on_imu = None  # optional callback(ImuSample): HIGHRES_IMU's accelerometer, on our clock
         self._timesync: asyncio.Task | None = None
 
     # ---- lifecycle --------------------------------------------------------------------------
@@ -333,6 +337,8 @@ class MavlinkLink:
             fut = self._acks.get(msg.command)
             if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 fut.set_result(msg.result)
+        elif kind == "HIGHRES_IMU" and self.on_imu is not None:
+            self._on_highres_imu(msg)
         elif kind == "TIMESYNC":
             now_ns = time.monotonic_ns()
             if msg.tc1 == 0:  # the vehicle's request: our clock, the one ODOMETRY's time_usec is on
@@ -354,6 +360,17 @@ class MavlinkLink:
         st.system_status = msg.system_status
         st.counters["heartbeats"] += 1
         self._heartbeat_seen.set()
+
+    def _on_highres_imu(self, msg) -> None:
+        accel = (msg.xacc, msg.yacc, msg.zacc)
+        if not all(math.isfinite(a) for a in accel):
+            self.status.counters["bad_imu"] = self.status.counters.get("bad_imu", 0) + 1
+            return
+        t_vehicle_s = msg.time_usec * 1e-6
+        t_s = self._imu_clock.to_local(t_vehicle_s, time.monotonic())
+        if self.clock.synced:
+            t_s = self.clock.to_local_s(t_vehicle_s)
+        self.on_imu(ImuSample(t_s, np.array(accel)))
 
     @property
     def packet_loss_percent(self) -> float:

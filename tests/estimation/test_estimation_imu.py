@@ -122,9 +122,8 @@ def test_a_residual_accelerometer_bias_is_a_constant_force_offset(cfg):
 
 
 @pytest.fixture(scope="module")
-def responses():
-    """{(imu, force noise): (step response, (hover RMS, max))} at the default accelerometer noise."""
-    cfg = config.load()
+def responses(cfg):
+    """{(imu, force noise): (step response, (hover RMS, max))} at the tests' accelerometer noise."""
     out = {}
     for imu, q in ((False, cfg.estimator.force_noise_n_per_sqrt_s), (True, cfg.estimator.force_noise_n_per_sqrt_s),
                    (True, FUSED_FORCE_NOISE)):

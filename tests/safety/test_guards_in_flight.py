@@ -57,21 +57,33 @@ def test_the_runaway_guard_stops_a_push_into_the_geofence_and_says_so_once():
 
 
 def test_a_noise_floor_too_close_to_the_threshold_keeps_the_admittance_off():
-    sim = load_config()
-    noisy = dataclasses.replace(sim, mocap=dataclasses.replace(sim.mocap, position_noise_m=0.002))
-    ls = flight([Push(12.0, 2.0, (1.0, 0.0, 0.0), ramp_s=0.2)], sim=noisy)
+    """A pose source that wanders (the GNSS-grade estimate of PX4's SIH, --mocap vehicle): smooth,
+    so no innovation is an outlier, but its apparent accelerations read as a force of a few tenths
+    of a newton that the switching rule would take for a push."""
+    ls = Lockstep(CFG, load_config(), Scenario("test", pushes=(Push(12.0, 2.0, (1.0, 0.0, 0.0), ramp_s=0.2),)))
+    step = ls.loop.step
+
+    def wandering(pose, now_s, vehicle):
+        if pose is not None:
+            t = pose.t_s
+            wander = np.array([0.008 * np.sin(2 * np.pi * 1.1 * t), 0.006 * np.sin(2 * np.pi * 0.7 * t + 1.0), 0.0])
+            pose = Pose(pose.t_s, pose.position_ned_m + wander, pose.q_frd_to_ned, pose.body, pose.received_s)
+        return step(pose, now_s, vehicle)
+
+    ls.loop.step = wandering
+    ls.take_off_and_settle()
     nf = ls.loop.noise_floor
     assert nf is not None and nf.safe_threshold_n > CFG.switching.threshold_n
     assert not ls.loop.admittance_enabled
     assert "admittance stays off" in ls.loop.admittance_note
     assert f"{nf.safe_threshold_n:.2f} N" in ls.loop.admittance_note
+    assert not any(e.startswith("estimator unhealthy") for e in events(ls))  # nothing an outlier
     ls.run_until(ls.clock.origin_s + 16.0)
     assert "interaction" not in ls.trace.mode  # the push is resisted, never followed
     assert not ls.loop.set_admittance_enabled(ls.t_s, True)  # the operator cannot override it...
     assert any(e.startswith("admittance NOT enabled") for e in events(ls))
-    raised = dataclasses.replace(CFG.switching, threshold_n=round(nf.safe_threshold_n + 0.05, 2))
-    ls.loop.set_switching_params(ls.t_s, raised)
-    assert ls.loop.set_admittance_enabled(ls.t_s, True)  # ...except by a threshold above the floor
+    ok, _ = ls.loop.retune(ls.t_s, "switching", {"threshold_n": round(nf.safe_threshold_n + 0.05, 2)})
+    assert ok and ls.loop.set_admittance_enabled(ls.t_s, True)  # ...except by a threshold above the floor
 
 
 def test_bursts_of_outliers_trip_the_watchdog_and_it_holds_then_lands():
