@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly a simulated fleet of N side by side (sysid k, body quad<k>, ports + k - 1)")
     m.add_argument("--stagger", type=float, default=2.0, metavar="S",
                    help="with --vehicles: vehicle k feels the scenario's pushes (k - 1) * S seconds later")
+    m.add_argument("--airframe", metavar="NAME|FILE",
+                   help="the simulated vehicle's airframe profile (sim-vehicle --list-airframes; default quad); the ground "
+                        "station is told its mass and inertia, as a user who weighed it")
     m.add_argument("--px4", nargs="?", const="", metavar="DIR",
                    help="fly PX4 SITL's SIH quadrotor from this build folder instead (without DIR: $PX4_BUILD_DIR); "
                         "a hover on --mocap vehicle, docs/px4.md")
@@ -167,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                                     duration_s=args.duration, json_status=args.json, link=args.link,
                                     mocap=args.mocap or ("vehicle" if args.px4 is not None else "sim"),
                                     headless=args.headless, vehicles=args.vehicles, stagger_s=args.stagger,
-                                    px4=args.px4)
+                                    px4=args.px4, airframe=args.airframe)
             return asyncio.run(demo.run(cfg, opts)).code
     except config.ConfigError as exc:
         print(f"groundstation: error: {exc}", file=sys.stderr)

@@ -44,6 +44,7 @@ class DemoOptions:
     headless: bool = True  # False: the terminal UI when stdout is a terminal (`groundstation demo` without --headless)
     hand_port: int | None = None  # TUI: the simulated vehicle's hand port for the push keys (default: a free one)
     vehicles: int = 1  # a simulated fleet: vehicle k has sysid k, body quad<k>, ports + k − 1
+    airframe: str | None = None  # sim_bridge's airframe profile (None: its default)
     stagger_s: float = 2.0  # with a fleet: vehicle k feels the scenario's pushes (k − 1) · stagger_s later
     px4: str | None = None  # PX4 SITL (SIH) from this build folder instead ("" = $PX4_BUILD_DIR)
 
@@ -128,11 +129,26 @@ def _sim_commands(cfg: Config, opts: DemoOptions, path: Path | None, out: Path) 
            "--sysid", str(cfg.vehicle.sysid)]
     if opts.sim_config:
         cmd += ["--config", opts.sim_config]
+    if opts.airframe:
+        cmd += ["--airframe", opts.airframe]
     if cfg.link.signing_key_file:  # the vehicle signs with the same key
         cmd += ["--signing-key", cfg.link.signing_key_file]
     if opts.vehicles > 1:
         cmd += ["--stagger", str(opts.stagger_s)]
     return sim_fleet_commands(cmd + _sim_pose_server(opts), opts.vehicles)
+
+
+def weighed(ready_line: str) -> dict:
+    """[vehicle] keys a user would measure on the simulated airframe (mass, inertia), from its
+    ready line (`mass_kg=… inertia_kg_m2=a,b,c`); {} when it does not say."""
+    keys = {}
+    for word in ready_line.split():
+        name, _, value = word.partition("=")
+        if name == "mass_kg":
+            keys["mass_kg"] = float(value)
+        elif name == "inertia_kg_m2":
+            keys["inertia_kg_m2"] = [float(v) for v in value.split(",")]
+    return keys
 
 
 def _mavlink_port(ready_line: str, default: int) -> int:
@@ -176,6 +192,11 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
             print(ready, file=sys.stderr, flush=True)
             if len(sims) == 1:
                 mavlink_port = _mavlink_port(ready, opts.mavlink_port)
+                measured = {k: v for k, v in weighed(ready).items() if not cfg.user_set(f"vehicle.{k}")}
+                if measured:  # as its user would weigh the vehicle: the ground station is told, not tuned
+                    cfg = cfg.replace("vehicle", **measured)
+                    print(f"the simulated vehicle weighs {cfg.vehicle.mass_kg:g} kg: told to the ground station "
+                          "as its user would (set [vehicle] mass_kg to fly it wrong)", file=sys.stderr, flush=True)
         if opts.px4 is not None:
             duration = opts.duration_s or PX4_HOVER_S + TAKEOFF_ALLOWANCE_S
         else:

@@ -152,7 +152,10 @@ async def _run(
 
 def _ready_line(fleet, config: SimConfig, scenario: Scenario | None, signed: bool) -> str:
     scenario_text = scenario.name if scenario else "none"
-    airframe = Path(config.vehicle.airframe).stem  # a profile's name, or its file's
+    v = config.vehicle
+    # the airframe, and what a user would weigh and measure of it (a demo tells the ground station)
+    airframe = (f"{Path(v.airframe).stem} mass_kg={v.mass_kg:g} "
+                f"inertia_kg_m2={','.join(f'{i:g}' for i in v.inertia_kg_m2)}")
     extra = ""
     hand_ports = [v.hand_address for v in fleet.vehicles if v.hand_address is not None]
     for server in fleet.pose_servers:

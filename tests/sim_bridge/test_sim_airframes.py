@@ -46,7 +46,7 @@ def test_its_rate_response_is_not_the_ground_stations_first_order_loop(name: str
     """The ground station models the onboard loop of every axis as T1 T2 w'' + T2 w' + w = w_cmd;
     the PX4 PID on this airframe responds otherwise on some axis (yaw has far less authority)."""
     c = load_config(airframe=name)
-    t1, t2 = GROUND_STATION_MODEL["motor_time_constant_s"], GROUND_STATION_MODEL["rate_time_constant_s"]
+    t1, t2 = GROUND_STATION_MODEL["motor_time_constant_s"], GROUND_STATION_MODEL["rate_time_constant_s"][0]
     _, model = signal.step(signal.lti([1.0], [t1 * t2, t2, 1.0]), T=np.arange(1, 501) * 1e-3)
     bias = np.array(c.imu.gyro_bias_rad_s)
     worst = 0.0

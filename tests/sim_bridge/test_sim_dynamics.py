@@ -135,7 +135,7 @@ def test_rotor_drag_opposes_the_velocity_and_grows_with_rotor_speed(airframe: st
 
 def test_the_truth_log_keeps_the_hands_force_apart_from_drag() -> None:
     sim = Simulation(load_config(), Scenario.load("push_x"))
-    sim.scenario_clock.origin_s = -8.0  # the push (8 s .. 11 s, ramps 0.2 s) starts now
+    sim.scenario_clock.origin_s = -12.0  # the push (12 s .. 14 s, ramps 0.2 s) starts now
     sim.quad._p = [0.0, 0.0, -20.0]
     sim.quad.on_ground = False
     sim.advance_to(1.0)  # disarmed, it falls

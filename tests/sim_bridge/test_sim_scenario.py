@@ -39,11 +39,11 @@ def test_shipped_scenarios_load_with_their_documented_shape() -> None:
     assert {np.sign(f[2]) for f in forces[2:]} == {-1.0, 1.0}  # an upward (-z) and a downward (+z) pull
     gaps_s = [b.start_s - a.end_s for a, b in zip(fig4.pushes, fig4.pushes[1:])]
     assert min(gaps_s) >= 8.0
-    assert fig4.pushes[0].start_s == 8.0
+    assert fig4.pushes[0].start_s == 12.0  # after take-off, identification and calibration
     hover = Scenario.load("hover")
     assert hover.pushes == () and hover.end_s == 60.0
     push_x = Scenario.load("push_x")
-    assert push_x.pushes == (Push(start_s=8.0, duration_s=2.0, force_n=(1.0, 0.0, 0.0), ramp_s=0.2),)
+    assert push_x.pushes == (Push(start_s=12.0, duration_s=2.0, force_n=(1.0, 0.0, 0.0), ramp_s=0.2),)
 
 
 def test_load_accepts_a_path(tmp_path: Path) -> None:
