@@ -46,7 +46,8 @@ class Procs:
 
     def daemon(self, *extra: str) -> subprocess.Popen:
         cmd = [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicle", f"udpin:127.0.0.1:{self.mav_port}",
-               "--mocap", f"sim:127.0.0.1:{self.mocap_port}", "--json", "--set", f"log.dir='{self.tmp}'", *extra]
+               "--mocap", f"sim:127.0.0.1:{self.mocap_port}", "--json", "--set", f"log.dir='{self.tmp}'",
+               *WEIGHED, *extra]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
         self.children.append(proc)
         return proc
@@ -152,6 +153,18 @@ class UdpRelay:
             t.join(1)
         self._a.close()
         self._b.close()
+
+
+def weighed_sets() -> list[str]:
+    """--set options that tell the ground station the simulated vehicle's mass and inertia, as the
+    user of a real vehicle would after weighing it (the demo does the same from the sim's ready line)."""
+    from sim_bridge.params import load_config
+
+    v = load_config().vehicle
+    return ["--set", f"vehicle.mass_kg={v.mass_kg}", "--set", f"vehicle.inertia_kg_m2={list(v.inertia_kg_m2)}"]
+
+
+WEIGHED = weighed_sets()
 
 
 def assert_good_push_flight(report: dict, events: str) -> None:

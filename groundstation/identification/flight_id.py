@@ -23,13 +23,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import signal
 
 from groundstation import frames
 from groundstation.control.position import Reference
 
 LEG_S = 1.5  # each leg of the move; the whole move is two legs
 SETTLE_S = 0.6  # after the move, before the fit (the last leg's tail is still in the force estimate)
-LAGS_S = np.arange(0.0, 0.21, 0.01)  # candidate force-estimate lags
+LAGS_S = np.arange(0.0, 0.21, 0.02)  # candidate force-estimate lags
 RATE_T_S = np.geomspace(0.02, 0.6, 40)  # candidate rate-loop time constants
 RATE_DELAYS_S = np.arange(0.0, 0.081, 0.01)
 MIN_RATE_EXCITATION_RAD_S = 0.08  # an axis whose commanded rate stayed below this was not excited
@@ -156,14 +157,13 @@ def _lsq(y: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 def measured_rates(t_s: np.ndarray, q: np.ndarray, span: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Body rates (FRD, rad/s) from the poses by central differences over ±span samples:
-    ω ≈ log(q(t−)* ⊗ q(t+)) / (t+ − t−), at the midpoint times."""
-    out_t, out_w = [], []
-    for i in range(span, len(t_s) - span):
-        a, b = q[i - span], q[i + span]
-        w = frames.quat_log(frames.quat_mul(frames.quat_conj(a), b)) / (t_s[i + span] - t_s[i - span])
-        out_t.append(0.5 * (t_s[i - span] + t_s[i + span]))
-        out_w.append(w)
-    return np.asarray(out_t), np.asarray(out_w)
+    ω ≈ log(q(t−)* ⊗ q(t+)) / (t+ − t−), at the midpoint times (all samples in one batch)."""
+    if len(t_s) <= 2 * span:
+        return np.empty(0), np.empty((0, 3))
+    before, after = q[: len(q) - 2 * span], q[2 * span:]
+    dt = (t_s[2 * span:] - t_s[: len(t_s) - 2 * span])[:, None]
+    w = frames.quat_log(frames.quat_mul(frames.quat_conj(before), after)) / dt
+    return 0.5 * (t_s[2 * span:] + t_s[: len(t_s) - 2 * span]), w
 
 
 def _rate_fits(samples: Samples, grid: np.ndarray) -> list[tuple[float | None, float | None, float | None]]:
@@ -176,26 +176,22 @@ def _rate_fits(samples: Samples, grid: np.ndarray) -> list[tuple[float | None, f
 
 
 def _first_order_fit(cmd: np.ndarray, meas: np.ndarray) -> tuple[float | None, float | None, float | None]:
-    """The (T, delay, R²) of ω̇ = (ω_cmd(t − delay) − ω)/T that best reproduces `meas` (output error)."""
+    """The (T, delay, R²) of ω̇ = (ω_cmd(t − delay) − ω)/T that best reproduces `meas` (output error).
+    Each candidate T filters every delayed command at once (scipy's lfilter, one call per T)."""
     if np.max(np.abs(cmd)) < MIN_RATE_EXCITATION_RAD_S:
         return None, None, None
-    decay = np.exp(-GRID_DT_S / RATE_T_S)  # one per candidate T
+    n = len(cmd)
+    shifts = np.round(RATE_DELAYS_S / GRID_DT_S).astype(int)
+    padded = np.concatenate([np.full(shifts.max(), cmd[0]), cmd])
+    delayed = np.stack([padded[shifts.max() - k: shifts.max() - k + n] for k in shifts])  # (delays, n)
+    sse = np.empty((len(shifts), len(RATE_T_S)))
+    for k, decay in enumerate(np.exp(-GRID_DT_S / RATE_T_S)):  # w[j] = decay·w[j−1] + (1 − decay)·u[j]
+        zi = np.full((len(shifts), 1), decay * meas[0])
+        w, _ = signal.lfilter([1.0 - decay], [1.0, -decay], delayed, axis=1, zi=zi)
+        sse[:, k] = np.sum((w - meas) ** 2, axis=1)
+    i, k = np.unravel_index(int(np.argmin(sse)), sse.shape)
     total = float(np.sum((meas - meas.mean()) ** 2))
-    best = None
-    for delay in RATE_DELAYS_S:
-        k = int(round(delay / GRID_DT_S))
-        u = np.concatenate([np.full(k, cmd[0]), cmd[: len(cmd) - k]])
-        sim = np.empty((len(RATE_T_S), len(u)))
-        w = np.full(len(RATE_T_S), meas[0])
-        for j, uj in enumerate(u):  # all candidate T at once
-            w = decay * w + (1 - decay) * uj
-            sim[:, j] = w
-        sse = np.sum((sim - meas) ** 2, axis=1)
-        j = int(np.argmin(sse))
-        if best is None or sse[j] < best[0]:
-            best = (float(sse[j]), float(RATE_T_S[j]), float(delay))
-    sse, T, delay = best
-    return T, delay, (1.0 - sse / total if total > 0 else None)
+    return float(RATE_T_S[k]), float(RATE_DELAYS_S[i]), (1.0 - float(sse[i, k]) / total if total > 0 else None)
 
 
 def motor_factor_for(curve, gain_m_s2: float) -> float:
