@@ -82,6 +82,20 @@ class AdmittanceConfig:
     brake_time_s: float = _range(0.01, 10.0)
 
 
+TRAJECTORY_KINDS = ("none", "circle", "figure8", "waypoints")
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    kind: str = field()
+    radius_m: float = _range(0.01, 10.0)
+    length_m: float = _range(0.01, 20.0)
+    width_m: float = _range(0.0, 20.0)
+    period_s: float = _range(1.0, 600.0)
+    ramp_s: float = _range(0.0, 60.0)
+    waypoints: tuple = field()  # ((t_s, north_m, east_m, down_m), ...) after the start, relative to the hold point
+
+
 @dataclass(frozen=True)
 class SwitchingConfig:
     threshold_n: float = _range(0.0, 100.0, open_lo=True)
@@ -176,6 +190,7 @@ class Config:
     controller: ControllerConfig
     estimator: EstimatorConfig
     admittance: AdmittanceConfig
+    trajectory: TrajectoryConfig
     switching: SwitchingConfig
     mission: MissionConfig
     safety: SafetyConfig
@@ -400,6 +415,13 @@ def _check(value: Any, kind: Any, meta: dict, where: str) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{where} = {value!r}: expected a string")
         return value
+    if kind is tuple:  # [trajectory] waypoints: rows of (t_s, north_m, east_m, down_m), times increasing
+        if not isinstance(value, (list, tuple)) or not all(isinstance(r, (list, tuple)) and len(r) == 4 for r in value):
+            raise ConfigError(f"{where} = {value!r}: expected a list of [t_s, north_m, east_m, down_m] rows")
+        rows = tuple(tuple(_check_float(v, {}, where) for v in r) for r in value)
+        if any(b[0] <= a[0] for a, b in zip(((0.0,),) + rows, rows)):
+            raise ConfigError(f"{where}: the times must increase from 0")
+        return rows
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where} = {value!r}: expected an integer")
@@ -439,6 +461,10 @@ def _cross_check(cfg: Config) -> None:
         raise ConfigError(f"[controller] thrust_min = {c.thrust_min} must be below thrust_max = {c.thrust_max}")
     if not c.thrust_min < cfg.vehicle.hover_thrust < c.thrust_max:
         raise ConfigError(f"[vehicle] hover_thrust = {cfg.vehicle.hover_thrust} must lie between the controller's thrust limits")
+    if cfg.trajectory.kind not in TRAJECTORY_KINDS:
+        raise ConfigError(f"[trajectory] kind = {cfg.trajectory.kind!r}: expected one of {', '.join(TRAJECTORY_KINDS)}")
+    if cfg.trajectory.kind == "waypoints" and not cfg.trajectory.waypoints:
+        raise ConfigError("[trajectory] waypoints: kind = \"waypoints\" needs at least one [t_s, north_m, east_m, down_m]")
     if cfg.mocap.kind not in MOCAP_KINDS:
         raise ConfigError(f"[mocap] kind = {cfg.mocap.kind!r}: expected one of {', '.join(MOCAP_KINDS)}")
     _check_mocap(cfg.mocap)

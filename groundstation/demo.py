@@ -62,6 +62,20 @@ def scenario_path(name_or_path: str) -> Path:
     return path
 
 
+def scenario_ground_station(cfg: Config, path: Path) -> Config:
+    """`cfg` with what a scenario asks of the ground station (its [ground_station.SECTION] tables,
+    e.g. the desired trajectory), where the user has not set those keys; validated as any config."""
+    with path.open("rb") as fh:
+        tables = tomllib.load(fh).get("ground_station", {})
+    for section, values in tables.items():
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: [ground_station.{section}] must be a table of keys")
+        keep = {k: v for k, v in values.items() if not cfg.user_set(f"{section}.{k}")}
+        if keep:
+            cfg = cfg.replace(section, **keep)
+    return cfg
+
+
 def scenario_end_s(path: Path) -> float:
     """When the last push of a scenario ends (s after its time reference)."""
     with path.open("rb") as fh:
@@ -165,6 +179,7 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
         path = None
     else:
         path = scenario_path(opts.scenario or "fig4")
+        cfg = scenario_ground_station(cfg, path)
     fleet = opts.vehicles > 1
     if fleet and opts.mocap not in ("sim", "vehicle"):
         raise ConfigError(f"--vehicles {opts.vehicles} with --mocap {opts.mocap}: a fleet demo flies on the sim or vehicle stream")

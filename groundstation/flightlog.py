@@ -18,6 +18,8 @@ CSV columns (units in the names; frames: world NED, body FRD):
   vx_m_s vy_m_s vz_m_s  estimated velocity, NED
   xr_m yr_m zr_m      reference position Λr, NED
   vxr_m_s vyr_m_s vzr_m_s  reference velocity, NED
+  xd_m yd_m zd_m      desired trajectory Λd (the hold point, or [trajectory]), NED; = the reference outside hold/interaction
+  vxd_m_s vyd_m_s vzd_m_s  its velocity, NED
   fx_n fy_n fz_n      estimated external force f̂ (calibrated offset removed), NED
   f_norm_n            |f̂|
   thrust_norm         commanded collective thrust, 0..1
@@ -42,6 +44,7 @@ from pathlib import Path
 from groundstation.types import VehicleStatus
 
 COLUMNS = ("t_s,mode,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,xr_m,yr_m,zr_m,vxr_m_s,vyr_m_s,vzr_m_s,"
+           "xd_m,yd_m,zd_m,vxd_m_s,vyd_m_s,vzd_m_s,"
            "fx_n,fy_n,fz_n,f_norm_n,thrust_norm,p_rad_s,q_rad_s,r_rad_s,hover_thrust,nis,pose_age_s,"
            "armed,flight_mode,tick_latency_ms").split(",")
 TEXT_COLUMNS = ("mode", "flight_mode")

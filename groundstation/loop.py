@@ -16,7 +16,7 @@ import numpy as np
 
 from groundstation import frames, tuning
 from groundstation.config import AdmittanceConfig, Config, SwitchingConfig
-from groundstation.control import noise_floor
+from groundstation.control import noise_floor, trajectory
 from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
@@ -32,6 +32,7 @@ from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
 GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
 SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
 RATE_FIT_MIN_R2 = 0.6  # a rate-loop fit explaining less of the measured rates is not used
+ON_TRAJECTORY_M, ON_TRAJECTORY_M_S = 0.002, 0.005  # K > 0: back on Λd, the spring's work is done
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
 LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
 HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
@@ -52,6 +53,8 @@ class LoopStatus:
     velocity_ned_m_s: np.ndarray
     reference_ned_m: np.ndarray
     reference_velocity_ned_m_s: np.ndarray
+    desired_ned_m: np.ndarray  # Λd (the hold point, or the desired trajectory)
+    desired_velocity_ned_m_s: np.ndarray
     force_ned_n: np.ndarray  # estimate with the calibrated offset removed: what the switching sees
     force_norm_n: float
     force_sigma_n: np.ndarray
@@ -135,7 +138,11 @@ class ControlLoop:
         self._hold = np.zeros(3)
         self._braking = False
         self._speculating = False  # the reference yields to a crossing the switching rule is still timing
-        self._return: MinJerkMove | None = None  # a crossing that was not a push: back to the hold point
+        self._return: MinJerkMove | None = None  # a crossing that was not a push: its offset from Λd back to 0
+        self._trajectory = trajectory.from_config(cfg.trajectory)  # Λd, relative to the hold point
+        self._trajectory_t0: float | None = None  # when Λd started (the first position hold)
+        self._springing_back = False  # K > 0: after a push the spring takes the reference back onto Λd
+        self._desired_now: Reference | None = None  # Λd of the last tick that flew one (the log's xd…)
         self._phase_t0 = 0.0
         self._ramp: Ramp | None = None
         self._descent: Descent | None = None
@@ -419,6 +426,7 @@ class ControlLoop:
                     self._finish_calibration(now_s)
             elif now_s - self._calibrated_at >= SETTLE_S:
                 self.switching.reset()
+                self._trajectory_t0 = now_s
                 self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
                                if self.admittance_enabled else "position hold, admittance off")
         elif self.mode in (Mode.POSITION, Mode.INTERACTION):
@@ -430,23 +438,29 @@ class ControlLoop:
             if interacting and self.mode == Mode.POSITION:
                 self._set_mode(now_s, Mode.INTERACTION, f"interaction: |f| = {norm:.2f} N")
             elif not interacting and self.mode == Mode.INTERACTION:
-                self._braking = True
+                self._springing_back = any(self.cfg.admittance.stiffness_n_per_m)
+                self._braking = not self._springing_back
                 self._set_mode(now_s, Mode.POSITION, f"position: |f| = {norm:.2f} N")
             self._speculate(now_s, listening and self.switching.counting_entry)
-            hold = Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw)
+            desired = self._desired_now = self.desired(now_s)
             if self.mode == Mode.INTERACTION or self._speculating:
-                self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), hold)
+                self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), desired)
+            elif self._springing_back:  # K > 0: eq. (3) with nobody pushing brings it back onto Λd
+                self.admittance.admit(dt, np.zeros(3), desired)
+                if self._on_trajectory(desired):
+                    self._springing_back = False
             elif self._braking:
-                if self.admittance.brake(dt):
+                if self.admittance.brake(dt, desired):
                     self._braking = False
-                    self._hold = self.admittance.position_ned_m.copy()
-                    self.events.append((now_s, "holding at " + _fmt(self._hold)))
+                    # K = 0: where the hand left it, the trajectory goes on from there
+                    self._hold = self._hold + (self.admittance.position_ned_m - desired.position_ned_m)
+                    self.events.append((now_s, "holding at " + _fmt(self.admittance.position_ned_m)))
             elif self._return is not None:
-                self.admittance.track(self._return.at(now_s))
+                self.admittance.track(_offset(desired, self._return.at(now_s)))
                 if self._return.done(now_s):
                     self._return = None
             else:
-                self.admittance.track(hold)
+                self.admittance.track(desired)
             self._keep_in_envelope(now_s, dt)
             vx, vy, vz = self.admittance.velocity_ned_m_s.tolist()
             runaway = self._guard.check(now_s, self.mode == Mode.INTERACTION, math.sqrt(vx * vx + vy * vy + vz * vz),
@@ -478,9 +492,24 @@ class ControlLoop:
                 self._return_to_hold(now_s)
 
     def _return_to_hold(self, now_s: float) -> None:
-        a = self.admittance
+        """Take the reference's offset from Λd back to zero (a minimum-jerk move of the offset)."""
+        a, d = self.admittance, self.desired(now_s)
         self._braking = False
-        self._return = MinJerkMove(now_s, a.position_ned_m, self._hold, self._yaw, a.velocity_ned_m_s, a.accel_ned_m_s2)
+        self._return = MinJerkMove(now_s, a.position_ned_m - d.position_ned_m, np.zeros(3), self._yaw,
+                                   a.velocity_ned_m_s - d.velocity_ned_m_s, a.accel_ned_m_s2 - d.accel_ned_m_s2)
+
+    def desired(self, now_s: float) -> Reference:
+        """Λd now (world NED): the hold point, plus the desired trajectory once it has started."""
+        if self._trajectory_t0 is None:
+            return Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw)
+        r = self._trajectory.at(now_s - self._trajectory_t0)
+        return Reference(self._hold + r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2, self._yaw,
+                         r.jerk_ned_m_s3)
+
+    def _on_trajectory(self, desired: Reference) -> bool:
+        a = self.admittance
+        return (float(np.linalg.norm(a.position_ned_m - desired.position_ned_m)) < ON_TRAJECTORY_M
+                and float(np.linalg.norm(a.velocity_ned_m_s - desired.velocity_ned_m_s)) < ON_TRAJECTORY_M_S)
 
     def _check_mocap(self, now_s: float) -> None:
         """Coast on the prediction through a short gap; beyond it, land. The gap must be seen on two
@@ -648,6 +677,7 @@ class ControlLoop:
             self._pred, self._est = self.estimator.predicted(now_s), self.estimator.state()
         st, est = self._pred, self._est
         ready = est is not None
+        d = self._desired_now if self.mode in (Mode.POSITION, Mode.INTERACTION) else None
         z3 = np.zeros(3)
         resting = self.mode in (Mode.IDLE, Mode.LANDED)  # f̂ is then the floor's reaction: not shown
         force = est.force_ned_n - self.force_offset_ned_n if ready and not resting else z3
@@ -657,6 +687,8 @@ class ControlLoop:
             velocity_ned_m_s=st.velocity_ned_m_s if ready else z3,
             reference_ned_m=self.admittance.position_ned_m.copy(),
             reference_velocity_ned_m_s=self.admittance.velocity_ned_m_s.copy(),
+            desired_ned_m=(d.position_ned_m if d else self.admittance.position_ned_m).copy(),
+            desired_velocity_ned_m_s=(d.velocity_ned_m_s if d else self.admittance.velocity_ned_m_s).copy(),
             force_ned_n=force, force_norm_n=float(np.linalg.norm(force)),
             force_sigma_n=est.force_sigma_n if ready else z3,
             threshold_n=self.switching.cfg.threshold_n, dwell_s=self.switching.cfg.dwell_s,
@@ -673,9 +705,10 @@ class ControlLoop:
 
     def log_values(self, now_s: float) -> tuple:
         """The flight log's numbers of status(now_s), as Python floats in its column order
-        (t_s, mode, x y z, vx vy vz, xr yr zr, vxr vyr vzr, fx fy fz, |f|, thrust, p q r,
-        hover_thrust, nis, pose_age_s): the same values without building a LoopStatus and its
-        array copies, which the log would otherwise do on every tick."""
+        (t_s, mode, x y z, vx vy vz, xr yr zr, vxr vyr vzr, xd yd zd, vxd vyd vzd, fx fy fz, |f|,
+        thrust, p q r, hover_thrust, nis, pose_age_s): the same values without building a LoopStatus
+        and its array copies, which the log would otherwise do on every tick. Λd is the reference
+        wherever no desired trajectory was flown (take-off, calibration, landing)."""
         if self._est is None and self._est_t_s is not None:  # fused a pose but not ticked yet
             self._pred, self._est = self.estimator.predicted(now_s), self.estimator.state()
         st, est = self._pred, self._est
@@ -691,10 +724,20 @@ class ControlLoop:
                 force = (est.force_ned_n - self.force_offset_ned_n).tolist()
                 force_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
         rates = cmd.rates_frd_rad_s
-        return (now_s, self.mode.value, *pos, *vel, *a.position_ned_m.tolist(), *a.velocity_ned_m_s.tolist(),
+        ref_p, ref_v = a.position_ned_m.tolist(), a.velocity_ned_m_s.tolist()
+        d = self._desired_now if self.mode in (Mode.POSITION, Mode.INTERACTION) else None
+        des_p, des_v = (ref_p, ref_v) if d is None else (d.position_ned_m.tolist(), d.velocity_ned_m_s.tolist())
+        return (now_s, self.mode.value, *pos, *vel, *ref_p, *ref_v, *des_p, *des_v,
                 *force, force_norm, cmd.thrust_norm,
                 *(rates.tolist() if isinstance(rates, np.ndarray) else rates), self.hover_thrust,
                 float(self._nis), now_s - self._last_pose_t_s)
+
+
+def _offset(desired: Reference, offset: Reference) -> Reference:
+    """Λd plus an offset move (position, velocity, acceleration, jerk all added)."""
+    jerk = offset.jerk_ned_m_s3 if desired.jerk_ned_m_s3 is None else desired.jerk_ned_m_s3 + offset.jerk_ned_m_s3
+    return Reference(desired.position_ned_m + offset.position_ned_m, desired.velocity_ned_m_s + offset.velocity_ned_m_s,
+                     desired.accel_ned_m_s2 + offset.accel_ned_m_s2, desired.yaw_rad, jerk)
 
 
 def _fmt(v: np.ndarray) -> str:

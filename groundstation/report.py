@@ -22,6 +22,8 @@ HOLD_WINDOW_S = 10.0
 HOLD_SETTLE_S = 1.5
 PLATEAU_FRACTION = 0.98
 SWITCH_WINDOW_S = 0.2  # the body-rate command around a switch is judged within this of it
+RETURN_WINDOW_S = 8.0  # after an interaction, how long the report watches it return onto Λd
+RETURNED_M = 0.05  # within this of Λd it is back
 
 
 def read_truth(path: str | Path) -> dict[str, np.ndarray]:
@@ -92,15 +94,30 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
     err = np.linalg.norm(f_hat - f_true, axis=1)
     force_rms = float(np.sqrt(np.mean(err[plateau] ** 2))) if plateau.any() else None
 
-    mass = damping = None
+    # relative to the desired trajectory Λd (a hold point: its velocity and acceleration are 0)
+    if "xd_m" in log:
+        p_d = np.column_stack([np.interp(tt, t, log[c]) for c in ("xd_m", "yd_m", "zd_m")])
+        v_d = np.column_stack([np.interp(tt, t, log[c]) for c in ("vxd_m_s", "vyd_m_s", "vzd_m_s")])
+    else:
+        p_d, v_d = p_true.copy(), np.zeros_like(v_true)
+    a_d = np.gradient(v_d, tt, axis=0) if len(tt) > 1 else np.zeros_like(v_d)
+    x_rel, v_rel, a_rel = p_true - p_d, v_true - v_d, a_true - a_d
+    stiff = float(np.mean(cfg.admittance.stiffness_n_per_m)) > 0.0
+    mass = damping = stiffness = None
     if in_inter_truth.sum() > 50:
-        # stack every axis that moved: f_i = M a_i + D v_i
+        # stack every axis that moved: f_i = M a_i + D v_i (+ K x_i), relative to Λd
         axes = [i for i in range(3) if np.ptp(f_true[in_inter_truth, i]) > 0.1]
         if axes:
-            A = np.vstack([np.column_stack([a_true[in_inter_truth, i], v_true[in_inter_truth, i]]) for i in axes])
-            y = np.concatenate([f_true[in_inter_truth, i] for i in axes])
-            (mass, damping), *_ = np.linalg.lstsq(A, y, rcond=None)
-            mass, damping = float(mass), float(damping)
+            fit = in_inter_truth
+            if stiff:  # the spring shows in the return too
+                for _, b in inter:
+                    fit = fit | ((tt > b) & (tt < b + SETTLE_AFTER_PUSH_S))
+            cols = (a_rel, v_rel, x_rel) if stiff else (a_rel, v_rel)
+            A = np.vstack([np.column_stack([c[fit, i] for c in cols]) for i in axes])
+            y = np.concatenate([f_true[fit, i] for i in axes])
+            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+            mass, damping = float(coef[0]), float(coef[1])
+            stiffness = float(coef[2]) if stiff else None
 
     ref = np.column_stack([np.interp(tt, t, log[c]) for c in ("xr_m", "yr_m", "zr_m")])
     ref_v = np.column_stack([np.interp(tt, t, log[c]) for c in ("vxr_m_s", "vyr_m_s", "vzr_m_s")])
@@ -109,6 +126,17 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
     for a, b in pushes + inter:
         quiet &= ~((tt >= a - 0.5) & (tt <= b + SETTLE_AFTER_PUSH_S))
     hover_rms = float(np.sqrt(np.mean(np.sum((p_true[quiet] - ref[quiet]) ** 2, axis=1)))) if quiet.any() else None
+    flown = quiet.any() and float(np.ptp(p_d[quiet], axis=0).max()) > 0.05  # a desired trajectory, not a point
+    trajectory_rms = float(np.sqrt(np.mean(np.sum(x_rel[quiet] ** 2, axis=1)))) if flown else None
+    returns = []
+    for a, b in inter:  # how far the hand took it off Λd, and how soon it was back on it (K > 0)
+        span = (tt >= a) & (tt <= b + RETURN_WINDOW_S)
+        off = np.linalg.norm(x_rel, axis=1)
+        after = np.flatnonzero((tt > b) & (tt <= b + RETURN_WINDOW_S))
+        far = after[off[after] >= RETURNED_M]
+        back = float(tt[far[-1]] - b) if far.size else 0.0
+        returns.append({"max_offset_m": round(float(off[span].max()), 3),
+                        "return_s": round(back, 2) if not far.size or far[-1] < after[-1] else None})
 
     drifts = []
     for _, b in inter:
@@ -149,6 +177,10 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         "force_rms_error_n": None if force_rms is None else round(force_rms, 4),
         "apparent_mass_kg": None if mass is None else round(mass, 4),
         "apparent_damping_ns_per_m": None if damping is None else round(damping, 4),
+        "apparent_stiffness_n_per_m": None if stiffness is None else round(stiffness, 4),
+        "configured_stiffness_n_per_m": float(np.mean(cfg.admittance.stiffness_n_per_m)),
+        "trajectory_rms_m": None if trajectory_rms is None else round(trajectory_rms, 4),
+        "returns": returns,
         "configured_mass_kg": m_cfg,
         "configured_damping_ns_per_m": d_cfg,
         "mass_error_percent": None if mass is None else round(100 * (mass - m_cfg) / m_cfg, 1),

@@ -141,7 +141,9 @@ def _parse_push(where: str, table: Any) -> Push:
 
 def _parse(data: dict[str, Any], file_name: str) -> Scenario:
     where = f"{file_name}: "
-    _unknown_keys(where, data, ("name", "description", "time_reference", "duration_s", "push"))
+    # [ground_station.*]: what the ground station is asked to do on this scenario (a desired
+    # trajectory): not the vehicle's business, read by groundstation.demo
+    _unknown_keys(where, data, ("name", "description", "time_reference", "duration_s", "push", "ground_station"))
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise ScenarioError(f"{where}name: expected a non-empty string, got {name!r}")

@@ -36,6 +36,8 @@ class Trace:
     f_hat: list = field(default_factory=list)
     ref: list = field(default_factory=list)
     ref_v: list = field(default_factory=list)
+    des: list = field(default_factory=list)
+    des_v: list = field(default_factory=list)
     thrust: list = field(default_factory=list)
     rates: list = field(default_factory=list)
     hover_thrust: list = field(default_factory=list)
@@ -54,6 +56,8 @@ class Trace:
             log[f"f{ax}_n"] = a["f_hat"][:, i]
             log[f"{ax}r_m"] = a["ref"][:, i]
             log[f"v{ax}r_m_s"] = a["ref_v"][:, i]
+            log[f"{ax}d_m"] = a["des"][:, i]
+            log[f"v{ax}d_m_s"] = a["des_v"][:, i]
             truth[f"{ax}_m"] = a["p_true"][:, i]
             truth[f"v{ax}_m_s"] = a["v_true"][:, i]
             truth[f"a{ax}_m_s2"] = a["a_true"][:, i]
@@ -139,6 +143,8 @@ class Lockstep:
         tr.f_hat.append(s.force_ned_n)
         tr.ref.append(s.reference_ned_m)
         tr.ref_v.append(s.reference_velocity_ned_m_s)
+        tr.des.append(s.desired_ned_m)
+        tr.des_v.append(s.desired_velocity_ned_m_s)
         tr.thrust.append(cmd.thrust_norm)
         tr.rates.append(np.array(cmd.rates_frd_rad_s, float))
         tr.hover_thrust.append(s.hover_thrust)

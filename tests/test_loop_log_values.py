@@ -10,7 +10,7 @@ from groundstation.loop import ControlLoop
 
 def _row(s) -> tuple:
     return (s.t_s, s.mode.value, *s.position_ned_m, *s.velocity_ned_m_s, *s.reference_ned_m,
-            *s.reference_velocity_ned_m_s, *s.force_ned_n, s.force_norm_n, s.thrust_norm, *s.rates_frd_rad_s,
+            *s.reference_velocity_ned_m_s, *s.desired_ned_m, *s.desired_velocity_ned_m_s, *s.force_ned_n, s.force_norm_n, s.thrust_norm, *s.rates_frd_rad_s,
             s.hover_thrust, s.nis, s.pose_age_s)
 
 

@@ -75,20 +75,27 @@ class Admittance:
         self.jerk_ned_m_s3 = None  # f̂ is noisy: its derivative would only shake the vehicle
         self._integrate(dt_s, accel)
 
-    def brake(self, dt_s: float) -> bool:
-        """Bring the reference to rest; True once it has stopped (it then holds still).
+    def brake(self, dt_s: float, desired: Reference) -> bool:
+        """Bring the reference to rest relative to the desired trajectory (a hold point: to rest);
+        True once it has stopped (its offset from Λd then stays as it is).
 
-        The stop is planned once, from the reference's velocity and acceleration when braking
-        starts (see Stop): position, velocity and acceleration stay continuous, the jerk bounded,
-        and the reference does not overshoot and come back."""
+        The stop is planned once, from the offset's velocity and acceleration when braking starts
+        (see Stop): position, velocity and acceleration stay continuous, the jerk bounded, and the
+        reference does not overshoot and come back."""
         if self._stop is None:
-            self._stop = Stop(self.position_ned_m, self.velocity_ned_m_s, self.accel_ned_m_s2, self.cfg.brake_time_s)
+            self._stop = Stop(self.position_ned_m - desired.position_ned_m,
+                              self.velocity_ned_m_s - desired.velocity_ned_m_s,
+                              self.accel_ned_m_s2 - desired.accel_ned_m_s2, self.cfg.brake_time_s)
             self._stop_t_s = 0.0
         self._stop_t_s += dt_s
-        self.position_ned_m, self.velocity_ned_m_s, self.accel_ned_m_s2, self.jerk_ned_m_s3 = self._stop.at(self._stop_t_s)
+        e, de, dde, jerk = self._stop.at(self._stop_t_s)
+        self.position_ned_m = desired.position_ned_m + e
+        self.velocity_ned_m_s = desired.velocity_ned_m_s + de
+        self.accel_ned_m_s2 = desired.accel_ned_m_s2 + dde
+        self.jerk_ned_m_s3 = jerk if desired.jerk_ned_m_s3 is None else jerk + desired.jerk_ned_m_s3
         if self._stop_t_s >= self._stop.duration_s:
             self._stop = None
-            self.jerk_ned_m_s3 = None
+            self.jerk_ned_m_s3 = desired.jerk_ned_m_s3
             return True
         return False
 
@@ -104,7 +111,7 @@ class Admittance:
 
 
 class Stop:
-    """A stop from (p0, v0, a0) (world NED): per axis v(τ) = v0·h00(τ) + T·a0·h10(τ), the cubic
+    """A stop from (p0, v0, a0) (world NED, or an offset from Λd): per axis v(τ) = v0·h00(τ) + T·a0·h10(τ), the cubic
     Hermite basis on τ = t/T, so velocity and acceleration reach zero together at T, at least
     `min_duration_s` and long enough that the jerk stays within BRAKE_JERK_M_S3. Its jerk is linear
     in τ, largest at an end: (6 v0 + 4 T a0)/T² at the start, (6 v0 + 2 T a0)/T² at the end. A

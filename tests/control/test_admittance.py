@@ -42,7 +42,7 @@ def test_brake_is_continuous_and_stops_without_overshoot():
     assert v0 > 1.0 and a0 < -1.0
     prev_x, prev_v, prev_a = x0.copy(), v0, a0
     steps = 0
-    while not adm.brake(0.01):
+    while not adm.brake(0.01, HOLD):
         steps += 1
         a, v = float(adm.accel_ned_m_s2[0]), float(adm.velocity_ned_m_s[0])
         assert abs(a - prev_a) <= BRAKE_JERK_M_S3 * 0.01 * 1.01  # no jerk spike, from the first step on
