@@ -82,6 +82,15 @@ class AdmittanceConfig:
     brake_time_s: float = _range(0.01, 10.0)
 
 
+@dataclass(frozen=True)
+class YawConfig:
+    admittance: bool = field()
+    inertia_kg_m2: float = _range(0.0, 10.0, open_lo=True)
+    damping_nms_per_rad: float = _range(0.0, 10.0, open_lo=True)
+    threshold_nm: float = _range(0.0, 10.0, open_lo=True)
+    dwell_s: float = _range(0.0, 10.0)
+
+
 TRAJECTORY_KINDS = ("none", "circle", "figure8", "waypoints")
 
 
@@ -192,6 +201,7 @@ class Config:
     admittance: AdmittanceConfig
     trajectory: TrajectoryConfig
     switching: SwitchingConfig
+    yaw: YawConfig
     mission: MissionConfig
     safety: SafetyConfig
     link: LinkConfig

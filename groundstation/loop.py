@@ -21,6 +21,7 @@ from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
 from groundstation.control.torque_compensation import TorqueCompensation
+from groundstation.control.yaw_admittance import YawAdmittance
 from groundstation.estimation import ForceEstimator, ImuQueue, ImuSample
 from groundstation.identification import flight_id
 from groundstation.identification.hover import HoverTracker
@@ -143,6 +144,7 @@ class ControlLoop:
         self._trajectory_t0: float | None = None  # when Λd started (the first position hold)
         self._springing_back = False  # K > 0: after a push the spring takes the reference back onto Λd
         self._desired_now: Reference | None = None  # Λd of the last tick that flew one (the log's xd…)
+        self._yaw_admittance = YawAdmittance(cfg.yaw) if cfg.yaw.admittance else None
         self._phase_t0 = 0.0
         self._ramp: Ramp | None = None
         self._descent: Descent | None = None
@@ -359,11 +361,13 @@ class ControlLoop:
             and not near_ground
         if compensate:
             torque_rate = self._torque_compensation.update(dt, self._torque_to_rate * est.torque_frd_nm)
+            if self._yaw_admittance is not None:  # the twist is the hand's: turned with, not cancelled
+                torque_rate[2] = 0.0
         else:
             torque_rate = None
             self._torque_compensation.reset()
         out = self.controller.update(
-            self.admittance.reference(self._yaw), st.position_ned_m, st.velocity_ned_m_s,
+            self.admittance.reference(self._yaw, self._yaw_rate()), st.position_ned_m, st.velocity_ned_m_s,
             st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)
         self._tilt = out.tilt_rad
         thrust = self.thrust.command(out.thrust_m_s2)
@@ -462,6 +466,7 @@ class ControlLoop:
             else:
                 self.admittance.track(desired)
             self._keep_in_envelope(now_s, dt)
+            self._turn_by_hand(now_s, dt)
             vx, vy, vz = self.admittance.velocity_ned_m_s.tolist()
             runaway = self._guard.check(now_s, self.mode == Mode.INTERACTION, math.sqrt(vx * vx + vy * vy + vz * vz),
                                         self._watch.outlier_fraction)
@@ -474,6 +479,19 @@ class ControlLoop:
             if self._touchdown.update(now_s, float(st.position_ned_m[2]), float(st.velocity_ned_m_s[2]),
                                       fraction) or (landed_flag and now_s - self._phase_t0 > 1.0):
                 self._set_mode(now_s, Mode.LANDED, "touchdown")
+
+    def _turn_by_hand(self, now_s: float, dt: float) -> None:
+        """[yaw] admittance: the heading follows the estimated twist about the vertical."""
+        yaw = self._yaw_admittance
+        if yaw is None:
+            return
+        was = yaw.interacting
+        listening = self.admittance_enabled and not self._paused and self._estimator_bad_since is None
+        torque_z = float(self._est.torque_frd_nm[2]) if listening else 0.0
+        self._yaw = yaw.update(now_s, dt, torque_z, self._yaw)
+        if yaw.interacting != was:
+            self.events.append((now_s, f"yaw interaction: τ_z = {torque_z:+.3f} N·m" if yaw.interacting
+                                else f"yaw held at {math.degrees(self._yaw):+.1f}°"))
 
     def _speculate(self, now_s: float, counting: bool) -> None:
         """While the switching rule times a crossing, the reference already yields as eq. (3) says,
@@ -497,6 +515,10 @@ class ControlLoop:
         self._braking = False
         self._return = MinJerkMove(now_s, a.position_ned_m - d.position_ned_m, np.zeros(3), self._yaw,
                                    a.velocity_ned_m_s - d.velocity_ned_m_s, a.accel_ned_m_s2 - d.accel_ned_m_s2)
+
+    def _yaw_rate(self) -> float:
+        yaw = self._yaw_admittance
+        return yaw.rate_rad_s if yaw is not None and self.mode in (Mode.POSITION, Mode.INTERACTION) else 0.0
 
     def desired(self, now_s: float) -> Reference:
         """Λd now (world NED): the hold point, plus the desired trajectory once it has started."""

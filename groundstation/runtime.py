@@ -81,6 +81,7 @@ class Runtime:
         self.latency = LatencyWindow()
         self._forward_odometry = cfg.link.forward_odometry and getattr(mocap, "forwards_as_vision", True)
         self.vehicle_params: dict[str, float | None] = {}
+        self._restore_params: dict[str, float] = {}  # what this flight changed on the vehicle
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def start(self) -> None:
@@ -115,6 +116,8 @@ class Runtime:
             self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
         if factor is not None and 0.0 <= factor <= 1.0:
             self.loop.set_thrust_model(now, factor, "THR_MDL_FAC from the vehicle")
+        if self.cfg.yaw.admittance and (params["MC_YAWRATE_I"] or 0.0) > 0.0:
+            await self._free_yaw(params["MC_YAWRATE_I"])
         origin, user_mass = self.cfg.origin("vehicle.mass_kg"), self.cfg.user_set("vehicle.mass_kg")
         if not user_mass and sih_mass is not None and sih_mass > 0.0:
             self.loop.set_mass(now, sih_mass, "SIH_MASS from the vehicle")
@@ -124,6 +127,18 @@ class Runtime:
             self._event(f"mass {self.loop.mass_kg:.3f} kg from {origin}: the vehicle does not tell its mass; "
                         "weigh it and set [vehicle] mass_kg, or the hand feels M and D scaled by the error")
 
+    async def _free_yaw(self, integral_gain: float) -> None:
+        """Yaw admittance on a vehicle whose yaw-rate loop integrates: a steady twist would be taken up by
+        that integrator and fade from the estimate (and push back when let go). Its I gain is set to 0
+        for the flight, and restored at the end."""
+        if await self.link.set_param("MC_YAWRATE_I", 0.0):
+            self._restore_params["MC_YAWRATE_I"] = integral_gain
+            self._event(f"yaw admittance: MC_YAWRATE_I {integral_gain:g} -> 0 for the flight (a twist must show in "
+                        "the yaw rate, not be taken up by the vehicle's integrator); restored at the end")
+        else:
+            self._event("yaw admittance: MC_YAWRATE_I could not be set to 0: a steady twist will fade as the vehicle's "
+                        "yaw integrator takes it up")
+
     async def close(self) -> None:
         self._guarding = False
         if self._watchdog is not None:
@@ -131,6 +146,9 @@ class Runtime:
         for task in self._tasks:
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
+        for name, value in self._restore_params.items():
+            ok = self.link.status.connected and await self.link.set_param(name, value)
+            self._event(f"{name} restored to {value:g}" if ok else f"{name} NOT restored to {value:g}: set it by hand")
         self._drain_events()
         self.mocap.close()
         self.link.close()

@@ -72,6 +72,8 @@ IMU_PERIOD_S, IMU_LATENCY_S = 0.01, 0.003  # HIGHRES_IMU at 100 Hz over a link a
 class Lockstep:
     def __init__(self, cfg: Config, sim: SimConfig, scenario: Scenario | None = None):
         self.cfg = cfg
+        if cfg.yaw.admittance:  # as the runtime does at connect (Runtime._free_yaw)
+            sim = dataclasses.replace(sim, px4=dataclasses.replace(sim.px4, MC_YAWRATE_I=0.0))
         self.vehicle_model = Multicopter(sim)
         self.quad = self.vehicle_model.quad
         self.landed_thrust_norm = sim.autopilot.landed_thrust_norm

@@ -99,9 +99,9 @@ class Admittance:
             return True
         return False
 
-    def reference(self, yaw_rad: float) -> Reference:
+    def reference(self, yaw_rad: float, yaw_rate_rad_s: float = 0.0) -> Reference:
         return Reference(self.position_ned_m.copy(), self.velocity_ned_m_s.copy(),
-                         self.accel_ned_m_s2.copy(), yaw_rad, self.jerk_ned_m_s3)
+                         self.accel_ned_m_s2.copy(), yaw_rad, self.jerk_ned_m_s3, yaw_rate_rad_s)
 
     def _integrate(self, dt_s: float, accel: np.ndarray) -> None:
         # semi-implicit Euler: stable for the damped mass at any control rate used here

@@ -28,6 +28,7 @@ class Reference:
     accel_ned_m_s2: np.ndarray
     yaw_rad: float
     jerk_ned_m_s3: np.ndarray | None = None  # given where the reference is smooth (braking)
+    yaw_rate_rad_s: float = 0.0  # of the yaw reference (yaw admittance), fed forward
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,8 @@ class PositionController:
         ex, ey, ez = frames.quat_log_f(frames.quat_mul_f((w, -x, -y, -z), q_des))  # attitude_rates
         gx, gy, gz = self._rate_gain_f
         wx, wy, wz = gx * ex, gy * ey, gz * ez
+        if cfg.feedforward:  # a turning yaw reference: its rate (world down ≈ body z near hover)
+            wz += ref.yaw_rate_rad_s
         if cfg.feedforward and ref.jerk_ned_m_s3 is not None:
             fx, fy, fz = _tilt_rate_feedforward_f(q, nx, ny, nz, norm, _floats(ref.jerk_ned_m_s3))
             wx, wy, wz = wx + fx, wy + fy, wz + fz

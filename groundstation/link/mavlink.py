@@ -476,6 +476,21 @@ class MavlinkLink:
                 self._params.pop(name, None)
         return None
 
+    async def set_param(self, name: str, value: float, timeout_s: float = 1.0) -> bool:
+        """PARAM_SET of a float parameter; True once the vehicle echoes the new value."""
+        for _ in range(ACK_RETRIES):
+            fut = asyncio.get_running_loop().create_future()
+            self._params[name] = fut
+            self._conn.mav.param_set_send(*self.target, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32)
+            try:
+                echoed = await asyncio.wait_for(fut, timeout_s / ACK_RETRIES)
+                return abs(echoed - value) <= 1e-6 * max(1.0, abs(value))
+            except asyncio.TimeoutError:
+                continue
+            finally:
+                self._params.pop(name, None)
+        return False
+
 
 def _odometry_tail(pose_covariance) -> bytes:
     """ODOMETRY's payload after q, which never changes: velocity and rates unknown (NaN), the pose

@@ -305,3 +305,10 @@ class MavsdkLink:
             return float(await asyncio.wait_for(self._param.get_param_float(name), timeout_s))
         except (ParamError, asyncio.TimeoutError):
             return None
+
+    async def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> bool:
+        try:
+            await asyncio.wait_for(self._param.set_param_float(name, float(value)), timeout_s)
+            return True
+        except (ParamError, asyncio.TimeoutError):
+            return False
