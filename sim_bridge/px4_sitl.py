@@ -235,7 +235,8 @@ class Px4Sitl:
         self.airframe = airframe(frame) if isinstance(frame, str) else frame
         self.params = {**BENCH_PARAMS, **FAILSAFE_PARAMS, **(params or {})}
         self._asked_instance = instance
-        self._own_workdir = workdir is None  # a temporary folder is removed at stop (kept if PX4 failed); a given one is kept
+        # a temporary folder is removed at stop (kept if PX4 failed to start); a given one is kept
+        self._own_workdir = workdir is None
         self._failed = False
         self._workdir_arg = workdir
         self.ready_timeout_s = ready_timeout_s
