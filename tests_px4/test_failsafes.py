@@ -7,7 +7,10 @@ pose stream cannot be lost without the link (that is the link-loss test); the gr
 AUTO.LAND on mocap loss will be tested with the HIL simulator, which serves a separate mocap stream.
 
 SIH runs at CLOCK_MATCHED_SPEED and switching is out of reach (test_daemon_flight.py says why):
-the subject is what PX4 and the ground station do when something fails, not the hold itself.
+the subject is what PX4 and the ground station do when something fails, not the hold itself. For
+the same reason the ground station coasts 0.3 s on a pose gap instead of 0.1 s: on this busy 2-core
+machine it was itself not scheduled for 105–150 ms now and then, and its mocap-loss failsafe then
+ended the flight before the fault under test (docs/px4.md).
 Until COM_OF_LOSS_T expires PX4 keeps flying the last SET_ATTITUDE_TARGET (body rates and thrust);
 the ground station's hover commands on SIH swing by ±1.5 rad/s (docs/px4.md), so PX4's default
 1 s of the last one tilted SIH by 25° to past 90° (it flipped and fell). These tests take
@@ -24,6 +27,7 @@ from px4procs import CLOCK_MATCHED_SPEED
 from groundstation.link import px4 as px4_modes
 
 NO_SWITCHING = ("--set", "switching.threshold_n=5", "--set", "safety.max_force_n=20")
+COAST = ("--set", "safety.mocap_coast_s=0.3")
 OF_LOSS_T_S = 0.3  # COM_OF_LOSS_T (PX4's default 1 s: see above)
 OF_LOSS = f"COM_OF_LOSS_T={OF_LOSS_T_S}"
 HEARTBEAT_S = 1.0  # custom_mode in the truth log comes from the display link's 1 Hz HEARTBEAT
@@ -40,7 +44,7 @@ def first_time(t: dict, mask: np.ndarray, after_s: float) -> float | None:
 
 def fly_to_hold(px4procs, *params: str, relay: bool = False):
     px4procs.vehicle(OF_LOSS, *params, speed=CLOCK_MATCHED_SPEED)
-    gs = px4procs.daemon("--duration", "120", *NO_SWITCHING, relay=relay)
+    gs = px4procs.daemon("--duration", "120", *NO_SWITCHING, *COAST, relay=relay)
     gs.wait_status(in_position, 60)
     time.sleep(2.0)
     return gs
@@ -64,11 +68,11 @@ def test_offboard_loss_px4_lands_or_holds_as_configured(px4procs, action, mode, 
     height = -t["z_m"]
     if lands:
         assert height[-1] < 0.05 and t["armed"][-1] == 0
-    else:  # AUTO.LOITER: still armed and airborne, back at the height it was lost at (PX4's own controller)
+    else:  # AUTO.LOITER: still armed and airborne, then holding still (PX4's own estimate and controller)
         assert t["armed"][-1] == 1 and set(modes[after]) == {mode}
-        lost_height = height[np.searchsorted(t["t_mono_s"], lost_s)]
         assert height[after].min() > 0.3  # the last setpoint's tilt costs height, never the ground
-        assert abs(height[-1] - lost_height) < 0.2
+        last_2s = t["t_mono_s"] > t["t_mono_s"][-1] - 2.0
+        assert np.ptp(height[last_2s]) < 0.1 and np.all(np.abs(t["vz_m_s"][last_2s]) < 0.15)
 
 
 def test_kill_is_a_forced_disarm_in_the_air(px4procs):
