@@ -71,8 +71,9 @@ def test_offboard_loss_px4_lands_or_holds_as_configured(px4procs, action, mode, 
     else:  # AUTO.LOITER: still armed and airborne, then holding still (PX4's own estimate and controller)
         assert t["armed"][-1] == 1 and set(modes[after]) == {mode}
         assert height[after].min() > 0.15  # the last setpoint's tilt costs height (up to 0.6 m seen), not the ground
+        # holding, not landing (AUTO.LAND sinks at 0.7 m/s): PX4's altitude hold on SIH wobbles ±6 cm
         last_2s = t["t_mono_s"] > t["t_mono_s"][-1] - 2.0
-        assert np.ptp(height[last_2s]) < 0.1 and np.all(np.abs(t["vz_m_s"][last_2s]) < 0.15)
+        assert height[-1] > 0.5 and np.ptp(height[last_2s]) < 0.25 and np.all(np.abs(t["vz_m_s"][last_2s]) < 0.3)
 
 
 def test_kill_is_a_forced_disarm_in_the_air(px4procs):
