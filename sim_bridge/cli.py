@@ -66,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     px4.add_argument("--px4-airframe", metavar="NAME", help="PX4's airframe: sih (default), none_iris, or MODEL:AUTOSTART[:SIMULATOR]")
     px4.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE", help="a PX4 parameter (repeatable)")
-    px4.add_argument("--px4-instance", type=int, metavar="N", help="PX4 instance number 0..9 (default: the first free one)")
+    px4.add_argument("--px4-instance", type=int, metavar="N", help="PX4 instance number 0..9 (default: the first free one from 9 down)")
     px4.add_argument("--px4-workdir", metavar="DIR", help="PX4's working folder, kept (default: a temporary one, removed)")
     px4.add_argument("--px4-speed", type=float, metavar="FACTOR", help="PX4_SIM_SPEED_FACTOR: SIH's clock rate against the host's (default 1)")
     return parser

@@ -32,6 +32,10 @@ BUILD_ENV = "PX4_BUILD_DIR"
 LOG_NAME = "px4.log"
 READY_TEXT = "Ready for takeoff!"  # commander, once it could arm for a take-off (SITL builds only)
 MAX_INSTANCE = 9  # from 10 on, PX4 sends every offboard link to the same port 14549
+# Tried from the top: the built-in sim-vehicle and the demo send to 14540 + k - 1 by default, and
+# twice one of them, started after the check below, reached a ground station flying instance 0 as
+# its vehicle (same sysid 1): the daemon took the simulator's "disarmed" for a landing.
+INSTANCE_ORDER = tuple(range(MAX_INSTANCE, -1, -1))
 PX4_LOCK = "/tmp/px4_lock-{n}"  # PX4's own lock (platforms/posix/src/px4/common/main.cpp), held while it runs
 LAUNCH_LOCK = "/tmp/px4-sitl-launcher-{n}.lock"  # ours: two launchers never pick the same instance
 PR_SET_PDEATHSIG = 1
@@ -280,7 +284,7 @@ class Px4Sitl:
         _RUNNING.add(self)
 
     def _pick_instance(self) -> None:
-        candidates = [self._asked_instance] if self._asked_instance is not None else range(MAX_INSTANCE + 1)
+        candidates = [self._asked_instance] if self._asked_instance is not None else INSTANCE_ORDER
         for n in candidates:
             if not 0 <= n <= MAX_INSTANCE:
                 raise Px4Error(f"PX4 instance {n}: expected 0..{MAX_INSTANCE}")

@@ -16,7 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from px4procs import REPO, pgrep_px4  # noqa: E402
-from sim_bridge.px4_sitl import BENCH_PARAMS, FAILSAFE_PARAMS, Px4Error, Px4Sitl  # noqa: E402
+from sim_bridge.px4_sitl import BENCH_PARAMS, FAILSAFE_PARAMS, INSTANCE_ORDER, Px4Error, Px4Sitl  # noqa: E402
 
 mavlink = mavutil.mavlink
 
@@ -81,10 +81,11 @@ async def test_a_busy_instance_is_refused_in_one_line_and_a_free_one_picked():
         with pytest.raises(Px4Error, match=f"instance {n} is busy"):
             second.start()
         assert second.proc is None  # nothing started
-        # its offboard port taken by a listener: the next free instance would be picked instead
+        assert n == INSTANCE_ORDER[0]  # from the top: away from sim-vehicle's default 14540 + k - 1
+        # the next one's offboard port taken by a listener: refused too
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", px4.ports.offboard_udp + 1))
-            third = Px4Sitl(instance=n + 1)
+            s.bind(("127.0.0.1", px4.ports.offboard_udp - 1))
+            third = Px4Sitl(instance=n - 1)
             with pytest.raises(Px4Error, match="busy"):
                 third.start()
     assert wait_gone(px4.workdir, 0) == []
