@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--duration", type=float, metavar="S", help="land after S seconds")
     d.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
     d.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP)
+    d.add_argument("--control", metavar="SOCKET",
+                   help="the control socket the TUI attaches to (default: beside the flight log, <stem>.sock)")
     d.add_argument("--vehicles", type=int, metavar="N",
                    help="fly N vehicles numbered k = 1..N: sysid k, mocap body quad<k>, [link] url port + k - 1 "
                         "(or list them in the config's [[vehicles]])")
@@ -121,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.vehicles is not None:
                 cfg = cfg.with_fleet(args.vehicles)
             opts = daemon.DaemonOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap, takeoff=not args.no_takeoff,
-                                        duration_s=args.duration, json_status=args.json)
+                                        duration_s=args.duration, json_status=args.json, control_path=args.control)
             return asyncio.run(daemon.run(cfg, opts))
         if args.command == "reproduce":
             from groundstation import reproduce

@@ -5,6 +5,10 @@ SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disar
 SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resume).
 With `json_status` it prints one status object per line, once a second. Neither the status lines
 (stdout) nor the event lines (stderr) can block the control loop (`lines.LineWriter`).
+
+It serves the control socket (`control_socket.ControlServer`, beside the flight log unless
+`control_path` says where): the operator's screens attach there, see what it flies and, one at a
+time, command it; the daemon never waits for them.
 """
 
 from __future__ import annotations
@@ -16,8 +20,11 @@ import sys
 import time
 from dataclasses import dataclass
 
+from groundstation.commands import FleetCommands
 from groundstation.config import Config
+from groundstation.control_socket import ControlServer, default_path
 from groundstation.fleet import Fleet, build
+from groundstation.flightlog import FlightLog
 from groundstation.lines import LineWriter
 from groundstation.runtime import FlightError
 
@@ -31,6 +38,11 @@ class DaemonOptions:
     duration_s: float | None = None
     json_status: bool = False
     log_stem: str | None = None
+    control_path: str | None = None  # the control socket (default: beside the flight log, <stem>.sock)
+    # what the control socket tells the screens (the TUI's own daemon, `tui.daemonproc`):
+    stop_on_quit: bool = False  # a screen that quits ends the daemon (after landing)
+    hand_address: str | None = None  # a simulated vehicle's hand port (the push keys)
+    subtitle: str = ""
 
 
 async def run(cfg: Config, opts: DaemonOptions) -> int:
@@ -52,8 +64,25 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
 
 
 async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
-    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, opts.log_stem, say)
+    stem = opts.log_stem or FlightLog.default_stem()
+    server: ControlServer | None = None
+
+    def on_event(t: float, text: str) -> None:
+        say(t, text)
+        if server is not None:
+            server.event(t, text)
+
+    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, stem, on_event)
     stop = asyncio.Event()
+    try:
+        server = ControlServer(fleet, FleetCommands(fleet, lambda text: server.warn(text)),
+                               opts.control_path or default_path(cfg.log.dir, stem), stop.set,
+                               opts.stop_on_quit, opts.hand_address, opts.subtitle)
+        await server.start()
+    except BaseException:
+        await fleet.close()
+        raise
+    say(0, f"control socket: {server.path} (groundstation tui --attach {server.path})")
     signals = {"count": 0}
     loop = asyncio.get_running_loop()
 
@@ -93,6 +122,7 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         status_task.cancel()
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
             loop.remove_signal_handler(sig)
+        await server.close("the ground station stopped" if code == 0 else "the ground station stopped (error)")
         await fleet.close()
     for path in fleet.log_paths:
         say(0, f"flight log: {path}")
