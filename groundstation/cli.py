@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--stagger", type=float, default=2.0, metavar="S",
                    help="with --vehicles: vehicle k feels the scenario's pushes (k - 1) * S seconds later")
 
-    u = sub.add_parser("tui", help="the operator's terminal UI: the daemon's ground station with a screen and keys")
+    u = sub.add_parser("tui", help="the operator's terminal UI, a client of the daemon it starts (or attaches to)")
     _common(u)
     u.add_argument("--sim", action="store_true", help="start the simulated vehicle (as the demo does) and fly it")
     u.add_argument("--scenario", metavar="NAME|FILE", help="with --sim: the pushes the simulated vehicle feels")
@@ -71,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--vehicles", type=int, metavar="N",
                    help="fly N vehicles numbered k = 1..N (sysid k, mocap body quad<k>, [link] url port + k - 1), "
                         "shown as a table; with --sim: one sim-vehicle --count N")
+    u.add_argument("--attach", nargs="?", const="", metavar="SOCKET",
+                   help="attach to a running ground station's control socket (default: the newest live one "
+                        "under [log] dir) instead of starting one")
+    u.add_argument("--view", action="store_true", help="watch only: never take the controls")
 
     k = sub.add_parser("keygen", help="create a MAVLink 2 signing key file (32 random bytes, mode 0600)")
     k.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
@@ -147,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             from groundstation.tui import app as tui
 
             opts = tui.TuiOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap,
-                                  hand_force_n=args.hand_force, vehicles=args.vehicles)
+                                  hand_force_n=args.hand_force, vehicles=args.vehicles, attach=args.attach,
+                                  view=args.view)
             return tui.main(cfg, opts, sim=args.sim, scenario=args.scenario)
         if args.command == "demo":
             from groundstation import demo

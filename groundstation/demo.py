@@ -7,6 +7,7 @@ stream for the pose, exactly as the daemon would talk to PX4 SITL and a mocap sy
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import signal
 import sys
@@ -22,6 +23,7 @@ SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 SETTLE_AFTER_SCENARIO_S = 6.0
 TAKEOFF_ALLOWANCE_S = 8.0  # take-off, calibration and settling before the scenario clock matters
 TRUTH_AFTER_LANDING_S = 0.5  # let the simulator log the disarmed vehicle before it is stopped
+DEMO_STOP_TIMEOUT_S = 45.0  # after the TUI: the daemon lands (the scenario's end, or a quit) and ends
 
 
 @dataclass
@@ -98,53 +100,17 @@ def _demo_mocap(opts: DemoOptions) -> dict:
     return keys
 
 
-async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
-    path = scenario_path(opts.scenario)
-    fleet = opts.vehicles > 1
-    if fleet and opts.mocap not in ("sim", "vehicle"):
-        raise ConfigError(f"--vehicles {opts.vehicles} with --mocap {opts.mocap}: a fleet demo flies on the sim or vehicle stream")
-    gs_cfg = cfg.replace("link", url=f"udpin:127.0.0.1:{opts.mavlink_port}").with_fleet(opts.vehicles)
-    out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    truth = out / "truth.csv"
-    cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{opts.mavlink_port}",
-           "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path), "--truth-log", str(truth),
-           "--sysid", str(cfg.vehicle.sysid)]
-    if opts.sim_config:
-        cmd += ["--config", opts.sim_config]
-    if cfg.link.signing_key_file:  # the vehicle signs with the same key
-        cmd += ["--signing-key", cfg.link.signing_key_file]
-    if fleet:
-        cmd += ["--stagger", str(opts.stagger_s)]
-    cmd += _sim_pose_server(opts)
-    use_tui = (not fleet and not opts.headless and not opts.json_status and sys.stdout.isatty()
-               and sys.stderr.isatty())
-    if use_tui:
-        from groundstation.tui.simproc import free_udp_port
-
-        hand = f"127.0.0.1:{opts.hand_port or free_udp_port()}"
-        cmd += ["--hand", hand]
+async def _headless(cfg: Config, dopts: daemon.DaemonOptions, cmd: list[str], vehicles: int) -> int:
+    """The simulators as this process's children, the daemon in this process."""
     sims = []
     try:
-        for sim_cmd in sim_fleet_commands(cmd, opts.vehicles):
+        for sim_cmd in sim_fleet_commands(cmd, vehicles):
             sims.append(await asyncio.create_subprocess_exec(*sim_cmd, stdout=asyncio.subprocess.PIPE))
             ready = await asyncio.wait_for(sims[-1].stdout.readline(), 20.0)
             if not ready.startswith(b"sim-vehicle ready"):
                 raise ConfigError(f"simulated vehicle did not start: {ready.decode().strip()}")
             print(ready.decode().strip(), file=sys.stderr, flush=True)
-        duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
-                                       + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S)
-        cfg = gs_cfg.replace("mocap", **_demo_mocap(opts)).replace("log", dir=str(out))
-        dopts = daemon.DaemonOptions(vehicle_url=None, link=opts.link,
-                                     duration_s=duration, json_status=opts.json_status, log_stem="flight")
-        if use_tui:  # the same ground station, with the operator's screen and keys
-            from groundstation.tui import app as tui
-
-            code = await tui.run(cfg, tui.TuiOptions(
-                vehicle_url=f"udpin:127.0.0.1:{opts.mavlink_port}", link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
-                log_stem="flight", subtitle=f"demo, scenario {path.stem}"))
-        else:
-            code = await daemon.run(cfg, dopts)
+        return await daemon.run(cfg, dopts)
     finally:
         await asyncio.sleep(TRUTH_AFTER_LANDING_S)
         for sim in sims:
@@ -155,6 +121,58 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
                 await asyncio.wait_for(sim.wait(), 5.0)
             except asyncio.TimeoutError:
                 sim.kill()
+
+
+async def _in_tui(cfg: Config, dopts: daemon.DaemonOptions, opts: DemoOptions, path: Path, out: Path) -> int | None:
+    """The TUI's own daemon (`tui.daemonproc`) starts the simulated vehicle and flies the demo as
+    headless; the TUI attaches to it. The daemon's exit code, or None if the operator left it flying."""
+    from groundstation.control_socket import default_path
+    from groundstation.tui import app as tui
+    from groundstation.tui import daemonproc, simproc
+
+    plan = simproc.plan(out, path, cfg.vehicle.sysid, f"udpin:127.0.0.1:{opts.mavlink_port}", opts.sim_config,
+                        opts.mocap_port, opts.hand_port, cfg.link.signing_key_file or None,
+                        extra=tuple(_sim_pose_server(opts)))
+    dopts = dataclasses.replace(dopts, json_status=False, control_path=str(default_path(out, "flight")),
+                                stop_on_quit=True, hand_address=plan.hand, subtitle=f"demo, scenario {path.stem}")
+    child = daemonproc.start(daemonproc.Job(cfg, dopts, plan), out / "flight.daemon.txt")
+    await tui.session(child.path, tui.TuiOptions(), child)
+    code = await asyncio.get_running_loop().run_in_executor(None, child.wait, DEMO_STOP_TIMEOUT_S)
+    if code is None:
+        print(f"groundstation demo: it flies on, the report once it has landed is not written: "
+              f"groundstation tui --attach {child.path}", file=sys.stderr)
+    return code
+
+
+async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
+    path = scenario_path(opts.scenario)
+    fleet = opts.vehicles > 1
+    if fleet and opts.mocap not in ("sim", "vehicle"):
+        raise ConfigError(f"--vehicles {opts.vehicles} with --mocap {opts.mocap}: a fleet demo flies on the sim or vehicle stream")
+    gs_cfg = cfg.replace("link", url=f"udpin:127.0.0.1:{opts.mavlink_port}").with_fleet(opts.vehicles)
+    out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    truth = out / "truth.csv"
+    duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
+                                   + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S)
+    cfg = gs_cfg.replace("mocap", **_demo_mocap(opts)).replace("log", dir=str(out))
+    dopts = daemon.DaemonOptions(vehicle_url=None, link=opts.link,
+                                 duration_s=duration, json_status=opts.json_status, log_stem="flight")
+    if not fleet and not opts.headless and not opts.json_status and sys.stdout.isatty() and sys.stderr.isatty():
+        code = await _in_tui(cfg, dopts, opts, path, out)
+        if code is None:
+            return DemoResult(0, out, {})
+    else:
+        cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{opts.mavlink_port}",
+               "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path), "--truth-log", str(truth),
+               "--sysid", str(cfg.vehicle.sysid)]
+        if opts.sim_config:
+            cmd += ["--config", opts.sim_config]
+        if cfg.link.signing_key_file:  # the vehicle signs with the same key
+            cmd += ["--signing-key", cfg.link.signing_key_file]
+        if fleet:
+            cmd += ["--stagger", str(opts.stagger_s)]
+        code = await _headless(cfg, dopts, cmd + _sim_pose_server(opts), opts.vehicles)
     if fleet:
         reports = [{"sysid": c.vehicle.sysid, **report.evaluate(out / f"flight-v{c.vehicle.sysid}.csv",
                                                                  out / f"truth_{k}.csv", path, c)}

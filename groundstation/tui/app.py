@@ -1,11 +1,15 @@
-"""`groundstation tui`: the operator's screen and keyboard on the daemon's ground station.
+"""`groundstation tui`: the operator's screen and keyboard, a client of the flying daemon.
 
-The runtimes (one per vehicle, built by `groundstation.fleet.build` as the daemon builds them) run
-on their own thread (`RuntimeThread`); this app reads the frames they publish at `PUBLISH_HZ` and
-redraws at `refresh_hz` (≥ 10 Hz), and sends commands back through the runtimes' event loop. Keys
-(in the footer): t arm + take off, l land, h hold, a admittance on/off, e edit M/D/K/threshold/dwell,
-k then y (within 2 s) KILL, r resume after a link loss, q quit (lands first and waits for the
-disarm); with a hand port (`--sim`): arrows / PgUp / PgDn push the simulated vehicle while held.
+The daemon (`groundstation daemon`, here usually the TUI's own child: `daemonproc`) owns the
+vehicles and serves its control socket; this app is a `DaemonClient` of it (`backend.py`): it reads
+the frames the daemon pushes at `PUBLISH_HZ`, redraws at `refresh_hz` (≥ 10 Hz), and sends the
+operator's commands. Whatever happens to the screen, the control loop is in another process: a TUI
+that dies leaves the vehicle holding under the daemon, and `groundstation tui --attach` takes over.
+
+Keys (in the footer): t arm + take off, l land, h hold, a admittance on/off, e edit
+M/D/K/threshold/dwell, k then y (within 2 s) KILL, r resume after a link loss, q quit (flying: l
+lands first, f leaves it flying under the daemon, Esc stays), c take the controls (a viewer, once
+they are free); with a hand port (`--sim`): arrows / PgUp / PgDn push the simulated vehicle while held.
 
 With several vehicles a table of all of them sits on top and its cursor row (1-9, [ ], or ↑ ↓
 without a hand port) selects the one the detailed view shows. Take-off, land, kill and resume act
@@ -17,12 +21,12 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import gc
 import sys
 import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from textual.app import App, ComposeResult
 from textual.binding import Binding
@@ -31,7 +35,7 @@ from textual.widgets import DataTable, Footer
 
 from groundstation.config import Config, ConfigError
 from groundstation.tui import edit
-from groundstation.tui.backend import CMD, INFO, WARN, Event, RuntimeThread, fleet_factory
+from groundstation.tui.backend import CMD, INFO, WARN, DaemonClient, Event, Reply, find_live
 from groundstation.tui.frame import Frame, History
 from groundstation.tui.hand import KEYS as HAND_KEYS
 from groundstation.tui.hand import SEND_HZ, Hand, parse_address
@@ -39,19 +43,15 @@ from groundstation.tui.widgets import (EventLog, ForceBar, ForcePlot, ModeBanner
                                        StatePanel, VehiclePanel)
 from groundstation.tui.widgets.fleet import FleetTable
 
+if TYPE_CHECKING:
+    from groundstation.tui import daemonproc
+
 REFRESH_HZ = 10.0
 PLOT_EVERY = 1  # redraw the plot (the costliest widget) on every PLOT_EVERY-th refresh
 KILL_CONFIRM_S = 2.0
 PLOT_SPAN_S = 15.0
-EXIT_LAND_TIMEOUT_S = 40.0
-# The UI and the control loop share the GIL: a thread waking up for a mocap datagram waits up to one
-# switch interval (CPython's default: 5 ms) for a busy UI thread to let go, at every I/O call.
-GIL_SWITCH_INTERVAL_S = 0.0005
-# A full (generation 2) garbage collection walks every object in the process (Textual's too) with the
-# GIL held: 45–70 ms measured, a stall of the control loop. gc.freeze() moves what is alive into a
-# permanent generation the collector no longer walks; it is cheap (no traversal) and repeated, so
-# long-lived objects made later (log lines, the plot's history) are frozen too.
-GC_FREEZE_EVERY_S = 20.0
+STOP_TIMEOUT_S = 45.0  # a daemon told to stop lands first
+QUIT_PROMPT = "QUIT? l land f fly Esc"
 
 
 @dataclass
@@ -59,14 +59,11 @@ class TuiOptions:
     vehicle_url: str | None = None
     link: str = "mavlink"
     mocap: str | None = None
-    hand_address: str | None = None  # HOST:PORT of a simulated vehicle's hand port
     hand_force_n: float = 1.5
-    takeoff: bool = False  # take off as soon as the vehicle is there (the demo)
-    duration_s: float | None = None  # land this long after the take-off (the demo)
-    log_stem: str | None = None
     refresh_hz: float = REFRESH_HZ
-    subtitle: str = ""  # e.g. "sim, scenario fig4"
     vehicles: int | None = None  # `--vehicles N`: fly N vehicles numbered 1..N (Config.with_fleet)
+    attach: str | None = None  # `--attach [SOCKET]`: "" is the newest live one under [log] dir
+    view: bool = False  # `--view`: watch only, never take the controls
 
 
 # actions on every vehicle of a fleet ("all" in the footer); the others act on the selected vehicle
@@ -79,8 +76,10 @@ DETAIL_MIN_ROWS = 3 + 2 + FLEET_PLOT_MIN_ROWS + 4 + 2 + 3 + 1
 
 
 class GroundStationApp(App):
-    """With `backend=None` the app only shows what `show()` / `show_fleet()` is given (snapshot tests,
-    screenshots); `vehicles` is then how many rows the fleet table has (1: no table)."""
+    """On a connected `DaemonClient`; with `backend=None` the app only shows what `show()` /
+    `show_fleet()` is given (snapshot tests, screenshots), and `vehicles` is how many rows the fleet
+    table has (1: no table). `quit_how` says how it ended: "stopped" (the daemon too), "left flying",
+    "detached" (nothing flew, the daemon is not the TUI's to stop), "viewer"."""
 
     TITLE = "groundstation"
     ENABLE_COMMAND_PALETTE = False
@@ -105,6 +104,8 @@ class GroundStationApp(App):
         Binding("r", "resume('all')", "resume all"),
         Binding("y", "confirm_kill", "confirm", show=False),
         Binding("escape", "cancel", "cancel", show=False),
+        Binding("f", "leave_flying", "leave flying", show=False),  # the quit prompt's
+        Binding("c", "take_control", "take controls"),  # a viewer's, once nobody holds them
         Binding("1", "select(0, True)", "vehicle", key_display="1-9"),  # the footer's entry, if there is room
         *[Binding(str(i + 1), f"select({i})", "vehicle", show=False) for i in range(SELECT_KEYS)],
         Binding("left_square_bracket", "select_step(-1)", "previous", show=False),
@@ -117,21 +118,24 @@ class GroundStationApp(App):
         Binding("down", "select_step(1)", "next", show=False),
     ]
 
-    def __init__(self, backend: RuntimeThread | None = None, opts: TuiOptions | None = None,
+    def __init__(self, backend: DaemonClient | None = None, opts: TuiOptions | None = None,
                  hand: Hand | None = None, t0: float | None = None, vehicles: int | None = None):
         super().__init__()
         self.backend = backend
         self.opts = opts or TuiOptions()
         self.hand = hand
         self.hand_base = hand.address if hand is not None else None  # vehicle k: this port + k − 1
-        self.t0 = time.monotonic() if t0 is None else t0
-        cfgs = backend.cfgs if backend is not None else []
-        self.count = len(cfgs) if backend is not None else (vehicles or 1)
+        # the log's times: seconds since the daemon started (the same on every screen, any attach)
+        self.t0 = (backend.about["t0"] if backend is not None else time.monotonic()) if t0 is None else t0
+        known = backend.vehicles if backend is not None else []
+        self.count = len(known) if backend is not None else (vehicles or 1)
         self.fleet = self.count > 1
         self.frames: tuple[Frame, ...] = tuple(
-            Frame(t=self.t0, sysid=c.vehicle.sysid, body=c.mocap.body_name) for c in cfgs) or tuple(
+            Frame(t=self.t0, sysid=v.sysid, body=v.body) for v in known) or tuple(
             Frame(t=self.t0, sysid=i + 1) for i in range(self.count))
         self.histories = [History(PLOT_SPAN_S) for _ in range(self.count)]
+        for history, samples in zip(self.histories, backend.history if backend is not None else []):
+            history.extend(samples)  # what the daemon kept: the plot goes on where the last screen left it
         self.selected = 0  # the vehicle of the detailed view (the fleet table's cursor row)
         self.latest = self.frames[0] if self.fleet else Frame(t=self.t0)
         self._link_lost = False  # some vehicle waits for the operator's go-ahead (r)
@@ -143,13 +147,11 @@ class GroundStationApp(App):
         self._exiting = False
         self._stopped_logged = False
         self._kill_deadline: float | None = None
-        self._quit_future = None
-        self._quit_anyway = False
-        self._took_off_at: float | None = None
-        self._auto_takeoff_done = False
-        self._auto_land_done = False
-        if self.opts.subtitle:
-            self.sub_title = self.opts.subtitle
+        self._quit_prompt = False
+        self._quit_future = None  # the landing before exit
+        self._role = backend.role if backend is not None else None
+        self.quit_how: str | None = None
+        self._set_subtitle()
 
     @property
     def history(self) -> History:
@@ -191,9 +193,6 @@ class GroundStationApp(App):
             self.set_interval(1.0 / self.backend.publish_hz, self._refresh_table)
         if self.hand is not None:
             self.set_interval(1.0 / SEND_HZ, self._hand_tick)
-        if self.backend is not None:
-            self.set_timer(1.0, self._freeze_heap)
-            self.set_interval(GC_FREEZE_EVERY_S, self._freeze_heap)
 
     def on_resize(self, event) -> None:
         if self.fleet:
@@ -211,6 +210,8 @@ class GroundStationApp(App):
             return False  # the other label of the same key
         if action == "resume" and not self._link_lost:
             return False  # shown (and active) only while a vehicle waits for the go-ahead
+        if action == "take_control":
+            return self._role == "view"
         if action in ("select", "select_step"):
             if not self.fleet:
                 return False
@@ -247,8 +248,17 @@ class GroundStationApp(App):
             log.add(ev)
             self.recent_events.append(ev)
 
+    def _now(self) -> float:
+        """The daemon's clock (its frames' and events' times)."""
+        return self.backend.clock() if self.backend is not None else time.monotonic()
+
+    def _set_subtitle(self) -> None:
+        b = self.backend
+        parts = [b.about.get("subtitle") or "", "VIEW ONLY" if self._role == "view" else ""] if b else []
+        self.sub_title = ", ".join(p for p in parts if p)
+
     def log_event(self, text: str, kind: str = INFO) -> None:
-        ev = Event(time.monotonic(), text, kind)
+        ev = Event(self._now(), text, kind)
         self.query_one(EventLog).add(ev)
         self.recent_events.append(ev)
 
@@ -256,6 +266,7 @@ class GroundStationApp(App):
         if self._exiting:
             return
         b = self.backend
+        b.ping()
         sets = b.pop_frames()
         for frames in sets:
             for history, f in zip(self.histories, frames):
@@ -272,12 +283,15 @@ class GroundStationApp(App):
             self._kill_deadline = None
             self.query_one(ModeBanner).set_prompt(None)
             self.log_event("kill not confirmed: cancelled")
-        self._automation(now)
+        if b.role != self._role:
+            self._role = b.role
+            self._set_subtitle()
+            self.screen.refresh_bindings()
         if self._quit_future is not None and self._quit_future.done():
             self._finish_quit()
         elif b.stopped.is_set() and not self._stopped_logged:
             self._stopped_logged = True
-            self.log_event("the ground station stopped", WARN)
+            self.log_event(f"the ground station stopped: {b.stop_reason}", WARN)
 
     def _refresh_table(self) -> None:
         frames = self.backend.latest
@@ -292,29 +306,19 @@ class GroundStationApp(App):
     def any_armed(self) -> bool:
         return any(f.armed for f in self.frames) if self.fleet else self.latest.armed
 
-    def _automation(self, now: float) -> None:
-        b, frames = self.backend, (self.frames if self.fleet else (self.latest,))
-        if (self.opts.takeoff and not self._auto_takeoff_done and b.running
-                and all(f.connected and f.mode == "idle" for f in frames)):
-            self._auto_takeoff_done = True
-            self.action_takeoff()
-        if (self.opts.duration_s is not None and self._took_off_at is not None and not self._auto_land_done
-                and now - self._took_off_at >= self.opts.duration_s and self.any_flying):
-            self._auto_land_done = True
-            self.log_event(f"duration {self.opts.duration_s:.0f} s over: landing", CMD)
-            b.land()
-
-    def _freeze_heap(self) -> None:
-        gc.freeze()
-
     def _hand_tick(self) -> None:
         self.hand.tick()
 
     # ---- keys ---------------------------------------------------------------------------------
     def _need_backend(self) -> bool:
-        if self.backend is None or not self.backend.running:
-            err = self.backend.start_error if self.backend is not None else None
-            self.log_event(f"no ground station running{': ' + err if err else ''}", WARN)
+        """The controls are this screen's (else a line in the log saying why not)."""
+        b = self.backend
+        if b is None or not b.running:
+            why = b.stop_reason if b is not None else None
+            self.log_event(f"no ground station{': ' + why if why else ''}", WARN)
+            return False
+        if b.role != "control":
+            self.log_event("view only: another screen holds the controls (c takes them once they are free)", WARN)
             return False
         return True
 
@@ -327,12 +331,12 @@ class GroundStationApp(App):
         if self.fleet and all(f.flying for f in self.frames):
             self.log_event("take-off: every vehicle is already flying", WARN)
             return
-        self._took_off_at = time.monotonic()
-        self._auto_land_done = False
         self.backend.takeoff()
 
     def action_land(self, scope: str = "") -> None:
-        if self._need_backend():
+        if self._quit_prompt:
+            self._quit_landing()
+        elif self._need_backend():
             self.backend.land()
 
     def action_resume(self, scope: str = "") -> None:
@@ -346,6 +350,10 @@ class GroundStationApp(App):
     def action_toggle_admittance(self) -> None:
         if self._need_backend():
             self.backend.set_admittance_enabled(not self.latest.admittance_enabled, self.selected)
+
+    def action_take_control(self) -> None:
+        if self.backend is not None and self.backend.running:
+            self.backend.take_control()
 
     # ---- the selected vehicle ---------------------------------------------------------------
     def action_select(self, index: int, footer: bool = False) -> None:
@@ -374,34 +382,29 @@ class GroundStationApp(App):
         plot.invalidate()
         self.show(self.frames[index])
 
-    def _selected_cfg(self) -> Config | None:
-        return self.backend.cfgs[self.selected] if self.backend is not None else None
-
     def action_edit(self) -> None:
-        cfg = self._selected_cfg()
-        if cfg is None:
-            self.log_event("no configuration to edit", WARN)
+        if not self._need_backend():
             return
         f = self.frames[self.selected]
         self._edit_index = self.selected
-        self.query_one(ParamEditor).open(edit.current_text(cfg), f"v{f.sysid} {f.body}" if self.fleet else None)
+        text = edit.current_text(f.mass, f.damping, f.stiffness, f.threshold, f.dwell)  # the values in force
+        self.query_one(ParamEditor).open(text, f"v{f.sysid} {f.body}" if self.fleet else None)
 
     def on_param_editor_submitted(self, message: ParamEditor.Submitted) -> None:
+        """The daemon checks the line (the config's validation, `live_change.check_live_change`)
+        and answers; the line stays open until it does."""
+        fut = self.backend.edit(message.text, self._edit_index)
+        asyncio.ensure_future(self._edit_answer(asyncio.wrap_future(fut)))
+
+    async def _edit_answer(self, answer: asyncio.Future) -> None:
+        reply: Reply = await answer
         editor = self.query_one(ParamEditor)
-        index = self._edit_index
-        try:
-            new, changed = edit.parse(self.backend.cfgs[index], message.text)
-        except ConfigError as exc:
-            editor.message(str(exc), error=True)
-            self.log_event(f"edit rejected: {exc}", WARN)
-            return
-        if not changed:
-            editor.message("no change")
-            return
-        if not self.backend.apply_config(new, changed, index):
-            editor.message("no ground station running: nothing changed", error=True)
-            return
-        editor.close()
+        if not reply.ok:
+            editor.message(reply.text or "refused", error=True)
+        elif reply.text:
+            editor.message(reply.text)  # "no change"
+        else:
+            editor.close()
 
     def on_param_editor_closed(self, message: ParamEditor.Closed) -> None:
         self.set_focus(None)
@@ -426,128 +429,177 @@ class GroundStationApp(App):
             self._kill_deadline = None
             self.query_one(ModeBanner).set_prompt(None)
             self.log_event("kill cancelled")
+        elif self._quit_prompt:
+            self._quit_prompt = False
+            self.query_one(ModeBanner).set_prompt(None)
+            self.log_event("quit cancelled")
 
     def action_push(self, key: str) -> None:
         if self.hand is not None:
             self.hand.press(key)
 
     def action_screenshot(self) -> None:
-        path = self.save_screenshot(path=str(Path(self.backend.cfg.log.dir) if self.backend else "."))
+        path = self.save_screenshot(path=str(self.backend.path.parent if self.backend else "."))
         self.log_event(f"screenshot: {path}")
 
     async def action_quit(self) -> None:
-        """Quit; if the vehicle is flying (or armed) land first and wait for the disarm."""
+        """Quit. A viewer just leaves. The controller, with something flying (or armed), is asked:
+        l lands (then exits, stopping a daemon the TUI started), f leaves it flying under the
+        daemon (holding), Esc stays. With nothing flying it exits, stopping a daemon the TUI started."""
         b = self.backend
         if self._quit_future is not None:
-            self.log_event("still landing before exit (k y kills)", WARN)
+            self.log_event("still landing before exit (f leaves it flying, k y kills)", WARN)
             return
-        if b is not None and b.running and not self._quit_anyway and (self.any_flying or self.any_armed):
-            self.log_event("quit: landing first, exiting after touchdown and disarm", CMD)
-            self.query_one(ModeBanner).set_prompt("quit: landing…")
-            self._quit_future = b.land()
-            return
-        self._exit_now()
+        if b is None or not b.running:
+            self._exit_now("detached")
+        elif b.role != "control":
+            self._exit_now("viewer")
+        elif self.any_flying or self.any_armed:
+            self._quit_prompt = True
+            self.query_one(ModeBanner).set_prompt(QUIT_PROMPT)
+            self.log_event("quit: l lands first, f leaves it flying under the ground station (holding), "
+                           "Esc stays", CMD)
+        else:
+            self._stop_or_detach()
 
-    def _exit_now(self) -> None:
+    def _quit_landing(self) -> None:
+        self._quit_prompt = False
+        self.log_event("quit: landing first, exiting after touchdown and disarm", CMD)
+        self.query_one(ModeBanner).set_prompt("quit: landing…")
+        self._quit_future = self.backend.land()
+
+    def action_leave_flying(self) -> None:
+        if self._quit_prompt or self._quit_future is not None:
+            self.backend.detach()
+            self._exit_now("left flying")
+
+    def _stop_or_detach(self) -> None:
+        """Nothing flies: a daemon the TUI started for itself ends with it; another one stays."""
+        if self.backend.about.get("stop_on_quit"):
+            self.backend.shutdown()
+            self._exit_now("stopped")
+        else:
+            self.backend.detach()
+            self._exit_now("detached")
+
+    def _exit_now(self, how: str) -> None:
+        self.quit_how = how
         self._exiting = True
         self.exit(self.exit_code)
 
     def _finish_quit(self) -> None:
         fut, self._quit_future = self._quit_future, None
         self.query_one(ModeBanner).set_prompt(None)
-        ok = not fut.cancelled() and fut.exception() is None and fut.result() is not False
-        if ok:
-            self._exit_now()
+        if fut.result().ok:
+            self._stop_or_detach()
         else:
-            self._quit_anyway = True
-            self.log_event("landing not confirmed: q again exits anyway, k y kills", WARN)
+            self._quit_prompt = True
+            self.query_one(ModeBanner).set_prompt(QUIT_PROMPT)
+            self.log_event("landing not confirmed: l tries again, f leaves it to the ground station, k y kills", WARN)
 
 
-def _land_before_exit(backend: RuntimeThread) -> bool:
-    """The safety net when the UI ends while a vehicle flies (a crash, a closed terminal)."""
-    frames = backend.latest
-    if not backend.running or frames is None or not any(f.flying or f.armed for f in frames):
-        return True
-    what = "the vehicle is" if len(frames) == 1 else "vehicles are"
-    print(f"groundstation tui: {what} flying: landing before exit", file=sys.stderr, flush=True)
-    fut = backend.land()
-    try:
-        return bool(fut.result(EXIT_LAND_TIMEOUT_S))
-    except Exception as exc:  # noqa: BLE001
-        print(f"groundstation tui: landing not confirmed: {exc}", file=sys.stderr, flush=True)
-        return False
+def make_app(client: DaemonClient, opts: TuiOptions) -> GroundStationApp:
+    """The app on a connected client (with the push keys when the daemon flies a simulated vehicle)."""
+    hand_address = client.about.get("hand")
+    hand = Hand(parse_address(hand_address), opts.hand_force_n) if hand_address else None
+    return GroundStationApp(client, opts, hand)
 
 
-def make_app(cfg: Config, opts: TuiOptions) -> GroundStationApp:
-    """The app on the runtimes of every vehicle `cfg` lists (`Config.fleet()`), not started."""
-    if len(cfg.fleet()) > 1 and opts.vehicle_url is not None:
-        raise ConfigError(f"--vehicle {opts.vehicle_url!r} names one vehicle's link; with several vehicles the "
-                          "links are [link] url's port + k − 1 (or [[vehicles]] url)")
-    backend = RuntimeThread(cfg, fleet_factory(cfg, opts.link, opts.vehicle_url, opts.mocap, opts.log_stem))
-    hand = Hand(parse_address(opts.hand_address), opts.hand_force_n) if opts.hand_address else None
-    return GroundStationApp(backend, opts, hand)
+def start_daemon(cfg: Config, opts: TuiOptions, sim: bool = False, scenario: str | None = None,
+                 sim_config: str | None = None) -> "daemonproc.DaemonChild":
+    """The daemon `groundstation tui` flies with, started as its child in its own session
+    (`daemonproc`): with `sim` it starts the simulated vehicle(s) too (like the demo; their truth
+    log and the flight log in `logs/tui-<time>/`); `opts.vehicles` N: vehicles numbered 1..N
+    (`Config.with_fleet`), with `sim` all simulated by one `sim-vehicle --count N`. It waits on the
+    ground for the operator, and ends when the TUI quits with nothing left flying."""
+    from groundstation import demo
+    from groundstation.control_socket import default_path
+    from groundstation.daemon import DaemonOptions
+    from groundstation.flightlog import FlightLog
+    from groundstation.tui import daemonproc, simproc
 
-
-async def run(cfg: Config, opts: TuiOptions) -> int:
-    """Run the TUI in the current event loop (the runtime gets its own thread); the exit code."""
-    app = make_app(cfg, opts)
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    app.backend.start()
-    code = 1
-    try:
-        result = await app.run_async()
-        code = result if isinstance(result, int) else app.exit_code
-        if app.backend.start_error:
-            print(f"groundstation tui: {app.backend.start_error}", file=sys.stderr)
-            code = 1
-    finally:
-        loop = asyncio.get_running_loop()
-        if not await loop.run_in_executor(None, _land_before_exit, app.backend):
-            code = 1
-        if app.hand is not None:
-            app.hand.close()
-        await loop.run_in_executor(None, app.backend.stop)
-    return code
-
-
-def main(cfg: Config, opts: TuiOptions, sim: bool = False, scenario: str | None = None,
-         sim_config: str | None = None) -> int:
-    """`groundstation tui`: with `sim`, start the simulated vehicle(s) first (like the demo) and stop
-    them after; `opts.vehicles` N: fly N vehicles numbered 1..N (`Config.with_fleet`), with `sim`
-    all simulated by one `sim-vehicle --count N`."""
-    count = opts.vehicles
+    count, plan, subtitle = opts.vehicles, None, ""
+    vehicle_url, mocap = opts.vehicle_url, opts.mocap
     if not sim:
         if scenario:
             raise ConfigError("--scenario needs --sim (it pushes the simulated vehicle)")
         if count is not None:
             cfg = cfg.with_fleet(count)
-        return asyncio.run(run(cfg, opts))
-    from groundstation import demo
-    from groundstation.tui import simproc
-
-    count = len(cfg.fleet()) if count is None else count
-    cfg.with_fleet(count)  # a bad count: the one-line error before anything starts
-    path = demo.scenario_path(scenario) if scenario else None
-    out = Path(cfg.log.dir) / time.strftime("tui-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    kind = (opts.mocap or "sim").partition(":")[0]
-    if kind not in ("sim", "vehicle"):
-        raise ConfigError(f"--mocap {opts.mocap!r} with --sim: sim or vehicle (`groundstation demo --mocap` serves the others)")
-    proc = simproc.start(out, path, cfg.vehicle.sysid, opts.vehicle_url, sim_config,
-                         signing_key=getattr(cfg.link, "signing_key_file", None) or None, count=count)
-    try:
-        mocap = opts.mocap if opts.mocap and ":" in opts.mocap else f"{kind}:{proc.mocap.split(':', 1)[1]}"
+        if len(cfg.fleet()) > 1 and vehicle_url is not None:
+            raise ConfigError(f"--vehicle {vehicle_url!r} names one vehicle's link; with several vehicles the "
+                              "links are [link] url's port + k − 1 (or [[vehicles]] url)")
+        out, stem = Path(cfg.log.dir), FlightLog.default_stem()
+    else:
+        count = len(cfg.fleet()) if count is None else count
+        cfg.with_fleet(count)  # a bad count: the one-line error before anything starts
+        path = demo.scenario_path(scenario) if scenario else None
+        kind = (mocap or "sim").partition(":")[0]
+        if kind not in ("sim", "vehicle"):
+            raise ConfigError(f"--mocap {mocap!r} with --sim: sim or vehicle (`groundstation demo --mocap` serves the others)")
+        out, stem = Path(cfg.log.dir) / time.strftime("tui-%Y%m%d-%H%M%S"), "flight"
+        out.mkdir(parents=True, exist_ok=True)
+        plan = simproc.plan(out, path, cfg.vehicle.sysid, vehicle_url, sim_config,
+                            signing_key=getattr(cfg.link, "signing_key_file", None) or None, count=count)
+        mocap = mocap if mocap and ":" in mocap else f"{kind}:{plan.mocap.split(':', 1)[1]}"
         cfg = cfg.replace("log", dir=str(out))
-        vehicle_url = proc.vehicle_url
+        vehicle_url = plan.vehicle_url
         if count > 1:  # the simulated fleet's numbering: sysid k, body quad<k>, ports + k − 1
-            cfg = dataclasses.replace(cfg.replace("link", url=proc.vehicle_url), vehicles=()).with_fleet(count)
+            cfg = dataclasses.replace(cfg.replace("link", url=plan.vehicle_url), vehicles=()).with_fleet(count)
             vehicle_url = None
-        opts = TuiOptions(**{**opts.__dict__, "vehicle_url": vehicle_url, "mocap": mocap,
-                             "hand_address": proc.hand, "log_stem": opts.log_stem or "flight",
-                             "subtitle": f"sim{f' ×{count}' if count > 1 else ''}, "
-                                         f"scenario {path.stem if path else 'none'}"})
-        code = asyncio.run(run(cfg, opts))
+        subtitle = f"sim{f' ×{count}' if count > 1 else ''}, scenario {path.stem if path else 'none'}"
+    dopts = DaemonOptions(vehicle_url=vehicle_url, link=opts.link, mocap=mocap, takeoff=False, log_stem=stem,
+                          control_path=str(default_path(out, stem)), stop_on_quit=True,
+                          hand_address=plan.hand if plan else None, subtitle=subtitle)
+    return daemonproc.start(daemonproc.Job(cfg, dopts, plan), out / f"{stem}.daemon.txt")
+
+
+async def session(path: Path, opts: TuiOptions, child: "daemonproc.DaemonChild | None" = None) -> int:
+    """Attach to the ground station at `path` (`child`: the one `start_daemon` started, waited for)
+    and run the TUI until it quits; then say where the ground station is if it goes on without it.
+    The exit code."""
+    loop = asyncio.get_running_loop()
+    client = DaemonClient(path, "view" if opts.view else "control")
+    try:
+        if child is not None:
+            await loop.run_in_executor(None, child.wait_ready)
+        await loop.run_in_executor(None, client.connect)
+    except (ConfigError, ConnectionError) as exc:
+        if child is not None and child.proc.poll() is None:
+            child.proc.terminate()  # nothing flies yet: it ends at once
+        raise ConfigError(str(exc)) from None
+    app = make_app(client, opts)
+    try:
+        await app.run_async()
     finally:
-        proc.stop()
-    print(f"groundstation tui: logs in {out}", file=sys.stderr)
+        flies_on = client.running and app.quit_how != "stopped"
+        if app.hand is not None:
+            app.hand.close()
+        client.close()  # without a goodbye (the app failed): the daemon holds the vehicles
+        if flies_on:
+            print(f"groundstation tui: the ground station goes on (pid {client.about['pid']}); "
+                  f"attach again: groundstation tui --attach {path}", file=sys.stderr)
+    if app.quit_how == "stopped" and child is not None:
+        if await loop.run_in_executor(None, child.wait, STOP_TIMEOUT_S) is None:
+            print(f"groundstation tui: the ground station (pid {child.pid}) has not stopped after "
+                  f"{STOP_TIMEOUT_S:.0f} s", file=sys.stderr)
+            return 1
+    return app.exit_code
+
+
+def main(cfg: Config, opts: TuiOptions, sim: bool = False, scenario: str | None = None,
+         sim_config: str | None = None) -> int:
+    """`groundstation tui`: start a daemon (`start_daemon`) and attach to it, or with `opts.attach`
+    attach to one that runs (`""`: the newest live control socket under [log] dir)."""
+    if opts.attach is not None:
+        if sim or scenario or opts.vehicle_url or opts.mocap or opts.vehicles is not None:
+            raise ConfigError("--attach takes the ground station as it is: no --sim, --scenario, --vehicle, "
+                              "--mocap or --vehicles")
+        try:
+            path = Path(opts.attach) if opts.attach else find_live(cfg.log.dir)
+        except ConnectionError as exc:
+            raise ConfigError(str(exc)) from None
+        return asyncio.run(session(path, opts))
+    child = start_daemon(cfg, opts, sim, scenario, sim_config)
+    code = asyncio.run(session(child.path, opts, child))
+    print(f"groundstation tui: logs in {child.path.parent}", file=sys.stderr)
     return code

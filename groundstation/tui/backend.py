@@ -1,309 +1,303 @@
-"""The ground station behind the screen: the daemon's runtimes (one per vehicle), on their own thread
-and event loop.
+"""The ground station behind the screen: a client of the daemon's control socket.
 
-The runtimes are built by `groundstation.fleet.build`, the daemon's wiring: one `Runtime` per vehicle
-of the config (`Config.fleet()`), the mocap stream shared and demultiplexed by body. The UI thread
-never touches their objects. It reads frame sets (one `Frame` per vehicle, in fleet order) that a
-publisher task on the runtimes' loop builds (`frame_from_runtime`) and hands over through a deque,
-and it drives them only through `asyncio.run_coroutine_threadsafe` (take-off, land, kill, resume:
-they await acks; they act on every vehicle) and `loop.call_soon_threadsafe` (hold, admittance
-on/off, new M/D/K, threshold/dwell: immediate calls of one vehicle's `ControlLoop`). Screen refreshes
-therefore cost the control loops nothing but the GIL they hold. Events (the runtimes' `on_event`,
-acks and STATUSTEXTs from the links; "v<sysid>: " in front when there are several) come over
-another deque.
+The daemon owns the vehicles (`groundstation daemon`, its `control_socket.ControlServer`; the
+protocol is docs/control_socket.md). `DaemonClient` connects, says hello (asking for the controls,
+or only to watch), and its reader thread turns what the daemon pushes into what the UI thread pops:
+frame sets (one `Frame` per vehicle, in fleet order) and `Event`s (flight events, the acks of
+commands). Commands return a `concurrent.futures.Future` of a `Reply`, resolved by the daemon's
+`done` (or a refusing `ack`). A kill goes as a datagram straight to the daemon's kill socket and
+over the stream as well.
+
+Times are the daemon's monotonic clock (frames, events); `clock()` is that clock here, so the
+screen is right over ssh forwarding too, where the two machines' clocks differ.
 """
 
 from __future__ import annotations
 
-import asyncio
 import concurrent.futures
-import re
+import itertools
+import json
+import socket
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Callable
+from pathlib import Path
+from typing import Any
 
-from groundstation.config import Config
-from groundstation.tui.frame import Frame, frame_from_runtime
-from groundstation.types import Mode
+from groundstation.control_socket import ACK, CMD, INFO, WARN, encode
+from groundstation.tui.frame import Frame, Sample
 
-PUBLISH_HZ = 20.0
-SETPOINT_RATE_WINDOW_S = 1.0
-STOP_TIMEOUT_S = 10.0
-WARN, INFO, CMD, ACK = "warning", "info", "command", "ack"
-_VEHICLE_PREFIX = re.compile(r"^v\d+: ")
+__all__ = ["ACK", "CMD", "INFO", "WARN", "DaemonClient", "Event", "Reply", "find_live"]
+
+CONNECT_TIMEOUT_S = 5.0
+PING_EVERY_S = 1.0  # the daemon lets a controller go after control_socket.CONTROLLER_SILENCE_S of silence
+IO_TIMEOUT_S = 2.0
 
 
 @dataclass(frozen=True)
 class Event:
-    t: float  # monotonic
+    t: float  # the daemon's monotonic clock
     text: str
     kind: str = INFO  # info | command | ack | warning
 
 
-def _classify(text: str) -> str:
-    low = text.lower()
-    if any(w in low for w in ("fail", "refused", "not ", "error", "kill", "lost", "no mocap", "timeout")):
-        return WARN
-    return INFO
+@dataclass(frozen=True)
+class Reply:
+    ok: bool
+    text: str | None = None  # why not, or a remark ("no change")
 
 
-class RuntimeThread:
-    """Owns a fleet of `Runtime`s on a dedicated thread. `fleet_factory(on_event) -> Fleet` (see
-    `fleet_factory`) is called there; `cfg`'s fleet (`Config.fleet()`) says how many vehicles."""
+@dataclass(frozen=True)
+class Vehicle:
+    sysid: int
+    body: str
+    log: str | None  # its flight log (CSV), as the daemon names it
 
-    def __init__(self, cfg: Config, fleet_factory: Callable[..., Any], publish_hz: float = PUBLISH_HZ):
-        self.cfg = cfg
-        self.cfgs: list[Config] = cfg.fleet()  # each vehicle's config in force (edits change them)
-        self._factory = fleet_factory
-        self._period = 1.0 / publish_hz
-        self.publish_hz = publish_hz
-        self.frames: deque[tuple[Frame, ...]] = deque(maxlen=256)  # runtime thread appends, UI thread pops
+
+class DaemonClient:
+    def __init__(self, path: str | Path, role: str = "control"):
+        self.path = Path(path)
+        self.asked_role = role
+        self.frames: deque[tuple[Frame, ...]] = deque(maxlen=256)  # reader thread appends, UI thread pops
         self.events: deque[Event] = deque(maxlen=2000)
-        self.fleet: Any = None
-        self.loop: asyncio.AbstractEventLoop | None = None
-        self.started = threading.Event()  # set when start() finished (or failed: see start_error)
-        self.start_error: str | None = None
+        self.latest: tuple[Frame, ...] | None = None
+        self.history: list[list[Sample]] = []  # each vehicle's recent |f̂| when attaching (the plot's)
+        self.vehicles: list[Vehicle] = []
+        self.role: str | None = None  # "control" or "view", as the daemon granted
+        self.refused: str | None = None  # why the controls were not granted
+        self.about: dict[str, Any] = {}  # the daemon's hello
         self.stopped = threading.Event()
-        self._stop: asyncio.Event | None = None
+        self.stop_reason: str | None = None
+        self.kill_sent_t: float | None = None  # time.monotonic() here as the last kill left
+        self._kill_token: str | None = None
+        self._offset_s = 0.0  # the daemon's monotonic clock minus ours
+        self._sock: socket.socket | None = None
+        self._dgram = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._lock = threading.Lock()
+        self._ids = itertools.count(1)
+        self._pending: dict[int, concurrent.futures.Future] = {}
+        self._buf = b""
+        self._last_ping = 0.0
         self._thread: threading.Thread | None = None
-        self._takeoff: concurrent.futures.Future | None = None
-        self._sp_windows: list[deque[tuple[float, int]]] = []
-        self.latest: tuple[Frame, ...] | None = None  # the newest frame set, also for non-UI readers
 
-    @property
-    def count(self) -> int:
-        return len(self.cfgs)
-
-    @property
-    def runtimes(self) -> list[Any]:
-        return self.fleet.runtimes if self.fleet is not None else []
-
-    # ---- lifecycle (UI thread) --------------------------------------------------------------
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._main, name="groundstation-runtime", daemon=True)
+    # ---- lifecycle --------------------------------------------------------------------------
+    def connect(self, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        """Connect (retrying while the socket is not there yet), hello, and start reading.
+        ConnectionError with one line if no ground station answers."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                sock.connect(str(self.path))
+                break
+            except (FileNotFoundError, ConnectionRefusedError) as exc:
+                sock.close()
+                if time.monotonic() > deadline:
+                    raise ConnectionError(f"no ground station at {self.path}: {exc.strerror}") from None
+                time.sleep(0.05)
+        sock.settimeout(IO_TIMEOUT_S)
+        self._sock = sock
+        self._write({"type": "hello", "role": self.asked_role, "client": "groundstation tui"})
+        hello, rest = None, []
+        while hello is None:
+            if time.monotonic() > deadline + IO_TIMEOUT_S:
+                raise ConnectionError(f"{self.path}: no hello from the ground station")
+            msgs = self._read()
+            for i, msg in enumerate(msgs):
+                if msg.get("type") == "hello":
+                    hello, rest = msg, msgs[i + 1:]  # what came with it: the history, recent events
+                    break
+        self._on_hello(hello)
+        for msg in rest:
+            self._dispatch(msg)
+        self._thread = threading.Thread(target=self._reader, name="groundstation-client", daemon=True)
         self._thread.start()
 
-    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
-        """Close the runtimes (sockets, flight logs) and end the thread. Does not land: see `land()`."""
-        if self.loop is not None and not self.stopped.is_set():
+    def close(self) -> None:
+        if self._sock is not None:
             try:
-                self.loop.call_soon_threadsafe(self._stop.set)
-            except RuntimeError:  # the loop is already closed
+                self._sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
                 pass
         if self._thread is not None:
-            self._thread.join(timeout_s)
+            self._thread.join(IO_TIMEOUT_S + 1.0)
+        if self._sock is not None:
+            self._sock.close()
+        self._dgram.close()
 
     @property
     def running(self) -> bool:
-        return self.fleet is not None and self.start_error is None and not self.stopped.is_set()
+        return self._sock is not None and not self.stopped.is_set()
 
-    def _main(self) -> None:
-        self.loop = asyncio.new_event_loop()
-        asyncio.set_event_loop(self.loop)
+    @property
+    def controls(self) -> bool:
+        return self.running and self.role == "control"
+
+    @property
+    def count(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def publish_hz(self) -> float:
+        return float(self.about.get("status_hz", 20.0))
+
+    def clock(self) -> float:
+        """Now on the daemon's monotonic clock (the clock of its frames and events)."""
+        return time.monotonic() + self._offset_s
+
+    # ---- reading (reader thread) ------------------------------------------------------------
+    def _read(self) -> list[dict]:
         try:
-            self.loop.run_until_complete(self._run())
+            data = self._sock.recv(65536)
+        except TimeoutError:
+            return []
+        if not data:
+            raise EOFError
+        self._buf += data
+        *lines, self._buf = self._buf.split(b"\n")
+        return [json.loads(line) for line in lines if line.strip()]
+
+    def _reader(self) -> None:
+        try:
+            while True:
+                for msg in self._read():
+                    self._dispatch(msg)
+        except (EOFError, OSError, ValueError) as exc:
+            if self.stop_reason is None:
+                self.stop_reason = "connection closed" if isinstance(exc, (EOFError, OSError)) else f"bad line: {exc}"
         finally:
-            self.loop.close()
             self.stopped.set()
-            self.started.set()
+            for fut in list(self._pending.values()):
+                if not fut.done():
+                    fut.set_result(Reply(False, self.stop_reason))
 
-    async def _run(self) -> None:
-        self._stop = asyncio.Event()
-        publisher = None
-        try:
-            self.fleet = self._factory(self._on_event)
-            several = len(self.fleet.runtimes) > 1
-            self._sp_windows = [deque() for _ in self.fleet.runtimes]
-            for rt in self.fleet.runtimes:
-                prefix = f"v{rt.cfg.vehicle.sysid}: " if several else ""
-                if hasattr(rt.link, "on_message"):
-                    rt.link.on_message = (lambda p: lambda msg: self._on_message(msg, p))(prefix)
-                if rt.log is not None:
-                    self._post(f"{prefix}flight log: {rt.log.path}")
-            publisher = asyncio.create_task(self._publish())
-            await self.fleet.start()
-        except Exception as exc:  # noqa: BLE001 - shown to the operator, who can still quit
-            self.start_error = f"{type(exc).__name__}: {exc}" if not isinstance(exc, TimeoutError) else str(exc)
-            self._post(f"start failed: {self.start_error}", WARN)
-        finally:
-            self.started.set()
-        await self._stop.wait()
-        if publisher is not None:
-            publisher.cancel()
-        if self.fleet is not None:
-            try:
-                await self.fleet.close()
-            except Exception as exc:  # noqa: BLE001
-                self._post(f"close: {exc}", WARN)
+    def _on_hello(self, msg: dict) -> None:
+        self.about = msg
+        self._offset_s = float(msg["t"]) - time.monotonic()
+        self.role, self.refused = msg["role"], msg.get("refused")
+        self._kill_token = msg.get("kill_token")
+        self.vehicles = [Vehicle(int(v["sysid"]), str(v["body"]), v.get("log")) for v in msg["vehicles"]]
+        if self.refused:
+            self.events.append(Event(self.clock(), self.refused, WARN))
 
-    # ---- runtime thread ---------------------------------------------------------------------
-    def _on_event(self, t: float, text: str) -> None:
-        kind = CMD if _VEHICLE_PREFIX.sub("", text).startswith("operator: ") else _classify(text)
-        self.events.append(Event(t, text, kind))
+    def _dispatch(self, msg: dict) -> None:
+        kind = msg.get("type")
+        if kind == "status":
+            frames = tuple(Frame.from_dict(d) for d in msg["frames"])
+            self.latest = frames
+            self.frames.append(frames)
+        elif kind == "event":
+            self.events.append(Event(float(msg["t"]), str(msg["text"]), str(msg.get("kind", INFO))))
+        elif kind == "ack":
+            self._on_ack(msg)
+        elif kind == "done":
+            if not msg["ok"]:
+                self.events.append(Event(self.clock(), f"{msg['cmd']}: not done{_colon(msg.get('text'))}", WARN))
+            self._resolve(msg.get("id"), Reply(bool(msg["ok"]), msg.get("text")))
+        elif kind == "history":
+            self.history = [[Sample(t, (fx, fy, fz), n, bool(i)) for t, fx, fy, fz, n, i in v] for v in msg["samples"]]
+        elif kind == "role":
+            self.role, self._kill_token = msg["role"], msg.get("kill_token")
+            self.events.append(Event(self.clock(), "you hold the controls", CMD))
+        elif kind == "bye":
+            self.stop_reason = str(msg.get("why") or "the ground station stopped")
+        elif kind == "error":
+            self.events.append(Event(self.clock(), f"ground station: {msg.get('error')}", WARN))
 
-    def _post(self, text: str, kind: str = INFO) -> None:
-        self.events.append(Event(time.monotonic(), text, kind))
+    def _on_ack(self, msg: dict) -> None:
+        cmd = msg.get("cmd")
+        if msg["ok"]:
+            via = f" ({msg['via']})" if msg.get("via") else ""
+            self.events.append(Event(self.clock(), f"ack {cmd}: accepted by the ground station{via}", ACK))
+        else:
+            self.events.append(Event(self.clock(), f"{cmd}: {msg.get('error')}", WARN))
+            self._resolve(msg.get("id"), Reply(False, msg.get("error")))
 
-    def _on_message(self, msg: Any, prefix: str = "") -> None:
-        kind = msg.get_type()
-        if kind == "COMMAND_ACK":
-            ok = msg.result == 0
-            self.events.append(Event(time.monotonic(),
-                                     f"{prefix}ack {_command_name(msg.command)}: {_result_name(msg.result)}",
-                                     ACK if ok else WARN))
-        elif kind == "STATUSTEXT":
-            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
-            self.events.append(Event(time.monotonic(), f"{prefix}vehicle: {text.rstrip(chr(0))}",
-                                     WARN if msg.severity <= 4 else INFO))
-
-    async def _publish(self) -> None:
-        while True:
-            try:
-                if self.fleet is not None:
-                    now = time.monotonic()
-                    frames = tuple(frame_from_runtime(rt, now, self._setpoint_rate(i, rt, now))
-                                   for i, rt in enumerate(self.fleet.runtimes))
-                    self.latest = frames
-                    self.frames.append(frames)
-            except Exception as exc:  # noqa: BLE001 - a bad frame must never stop the publisher
-                self._post(f"status: {type(exc).__name__}: {exc}", WARN)
-                await asyncio.sleep(1.0)
-            await asyncio.sleep(self._period)
-
-    def _setpoint_rate(self, index: int, rt: Any, now: float) -> float:
-        sent = rt.link.status.counters.get("setpoints_sent", 0)
-        w = self._sp_windows[index]
-        w.append((now, sent))
-        while len(w) > 2 and now - w[0][0] > SETPOINT_RATE_WINDOW_S:
-            w.popleft()
-        if len(w) < 2 or w[-1][0] <= w[0][0]:
-            return 0.0
-        return (w[-1][1] - w[0][1]) / (w[-1][0] - w[0][0])
-
-    def _log(self, text: str, rt: Any = None) -> None:
-        """An operator command: into the loop's event list of one vehicle (default: every one), so
-        its runtime logs it (its flight log too)."""
-        for r in ([rt] if rt is not None else self.runtimes):
-            r.loop.events.append((time.monotonic(), f"operator: {text}"))
-
-    def _prefix(self, rt: Any) -> str:
-        return f"v{rt.cfg.vehicle.sysid}: " if len(self.runtimes) > 1 else ""
+    def _resolve(self, cid: Any, reply: Reply) -> None:
+        fut = self._pending.pop(cid, None)
+        if fut is not None and not fut.done():
+            fut.set_result(reply)
 
     # ---- commands (UI thread) ---------------------------------------------------------------
-    def _submit(self, coro_fn: Callable[[], Any]) -> concurrent.futures.Future | None:
+    def _write(self, msg: dict) -> None:
+        with self._lock:
+            self._sock.sendall(encode(msg))
+
+    def _command(self, cmd: str, **kw: Any) -> concurrent.futures.Future:
+        fut: concurrent.futures.Future = concurrent.futures.Future()
         if not self.running:
-            return None
-        return asyncio.run_coroutine_threadsafe(coro_fn(), self.loop)
+            fut.set_result(Reply(False, self.stop_reason or "not connected"))
+            return fut
+        cid = next(self._ids)
+        self._pending[cid] = fut
+        try:
+            self._write({"type": "cmd", "id": cid, "cmd": cmd, **kw})
+        except OSError as exc:
+            self._resolve(cid, Reply(False, f"not sent: {exc}"))
+        return fut
 
-    def _call(self, fn: Callable[..., Any], *args: Any) -> bool:
-        if not self.running:
-            return False
-        self.loop.call_soon_threadsafe(fn, *args)
-        return True
+    def takeoff(self) -> concurrent.futures.Future:
+        return self._command("takeoff")
 
-    def _runtime(self, index: int) -> Any:
-        return self.runtimes[index]
+    def land(self) -> concurrent.futures.Future:
+        return self._command("land")
 
-    def takeoff(self) -> concurrent.futures.Future | None:
-        """Arm and take off every vehicle on the ground (idle or landed), all at once."""
-        if self._takeoff is not None and not self._takeoff.done():
-            self._post("take-off already in progress", WARN)
-            return self._takeoff
+    def resume(self) -> concurrent.futures.Future:
+        return self._command("resume")
 
-        async def one(rt):
-            self._log("arm + take-off", rt)
+    def hold(self, index: int = 0) -> concurrent.futures.Future:
+        return self._command("hold", vehicle=index)
+
+    def set_admittance_enabled(self, enabled: bool, index: int = 0) -> concurrent.futures.Future:
+        return self._command("admittance", vehicle=index, enabled=enabled)
+
+    def edit(self, text: str, index: int = 0) -> concurrent.futures.Future:
+        """An edit line (groundstation/tui/edit.py) for one vehicle; the daemon validates it."""
+        return self._command("edit", vehicle=index, text=text)
+
+    def take_control(self) -> concurrent.futures.Future:
+        return self._command("control")
+
+    def shutdown(self) -> concurrent.futures.Future:
+        """End the daemon (it lands every vehicle first)."""
+        return self._command("shutdown")
+
+    def detach(self) -> None:
+        """Leave, saying so: the daemon goes on flying (holding) and frees the controls."""
+        if self.running:
+            self._command("detach")
+
+    def kill(self) -> concurrent.futures.Future:
+        """Forced disarm of every vehicle: a datagram to the daemon's kill socket (handled as soon
+        as its loop wakes, before anything queued on the stream), and the same over the stream
+        (the only path when the kill socket is not on this machine, e.g. over ssh forwarding)."""
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+        cid = next(self._ids)
+        self._pending[cid] = fut
+        self.kill_sent_t = time.monotonic()
+        if self._kill_token:
             try:
-                await rt.takeoff()
-            except asyncio.CancelledError:
-                self._post(f"{self._prefix(rt)}take-off cancelled", WARN)
-                raise
-            except Exception as exc:  # noqa: BLE001 - FlightError, TimeoutError: shown, not fatal
-                self._post(f"{self._prefix(rt)}take-off failed: {exc}", WARN)
+                self._dgram.sendto(encode({"type": "kill", "token": self._kill_token, "id": cid}),
+                                   self.about["kill_socket"])
+            except OSError:
+                pass
+        try:
+            self._write({"type": "cmd", "id": cid, "cmd": "kill"})
+        except OSError as exc:
+            self._resolve(cid, Reply(False, f"not sent: {exc}"))
+        return fut
 
-        async def go():
-            ground = [rt for rt in self.runtimes if rt.loop.mode in (Mode.IDLE, Mode.LANDED)]
-            if not ground:
-                self._post("take-off: no vehicle on the ground", WARN)
-                return
-            await asyncio.gather(*(one(rt) for rt in ground))
-        self._takeoff = self._submit(go)
-        return self._takeoff
-
-    def land(self, timeout_s: float = 30.0) -> concurrent.futures.Future | None:
-        """Land every vehicle and wait for touchdown and disarm; the future's result is True when
-        all of them are on the ground."""
-        async def one(rt):
-            self._log("land", rt)
-            if rt.loop.mode in (Mode.IDLE, Mode.LANDED) and rt.link.status.armed:
-                ok = await rt.link.disarm()  # armed but never took off: just disarm
-                self._post(f"{self._prefix(rt)}{'disarmed' if ok else 'disarm refused'}", INFO if ok else WARN)
-                return ok
-            return await rt.land(timeout_s)
-
-        async def go():
-            if self._takeoff is not None and not self._takeoff.done():
-                self._takeoff.cancel()
-                await asyncio.sleep(0)
-            return all(await asyncio.gather(*(one(rt) for rt in self.runtimes)))
-        return self._submit(go)
-
-    def kill(self) -> concurrent.futures.Future | None:
-        """Forced disarm of every vehicle (a kill switch stops everything)."""
-        async def go():
-            self._log("KILL confirmed")
-            if self._takeoff is not None and not self._takeoff.done():
-                self._takeoff.cancel()
-            await self.fleet.kill()
-        return self._submit(go)
-
-    def resume(self) -> concurrent.futures.Future | None:
-        """The operator's go-ahead after a link loss, to every vehicle waiting for one."""
-        async def go():
-            waiting = [rt for rt in self.runtimes if rt.loop.mode == Mode.LINK_LOST]
-            if not waiting:
-                self._post("resume: no vehicle waits for a go-ahead (link lost)", WARN)
-                return False
-            for rt in waiting:
-                self._log("resume", rt)
-            return all(await asyncio.gather(*(rt.resume() for rt in waiting)))
-        return self._submit(go)
-
-    def hold(self, index: int = 0) -> bool:
-        def go():
-            rt = self._runtime(index)
-            self._log("hold", rt)
-            rt.loop.hold(time.monotonic())
-        return self._call(go)
-
-    def set_admittance_enabled(self, enabled: bool, index: int = 0) -> bool:
-        def go():
-            rt = self._runtime(index)
-            self._log(f"admittance {'on' if enabled else 'off'}", rt)
-            rt.loop.set_admittance_enabled(time.monotonic(), enabled)
-        return self._call(go)
-
-    def apply_config(self, new: Config, sections: set[str], index: int = 0) -> bool:
-        """Make a validated config current for one vehicle: its admittance / switching sections take
-        effect at once."""
-        def go():
-            rt, now = self._runtime(index), time.monotonic()
-            if "admittance" in sections:
-                rt.loop.set_admittance_params(now, new.admittance)
-            if "switching" in sections:
-                rt.loop.set_switching_params(now, new.switching)
-        if not self._call(go):
-            return False
-        self.cfgs[index] = new
-        if self.count == 1:
-            self.cfg = new
-        return True
-
-    def note(self, text: str) -> None:
-        """Put an operator note in the log (and the flight logs, when running)."""
-        if not self._call(self._log, text):
-            self._post(f"operator: {text}", CMD)
+    def ping(self) -> None:
+        """From the UI's refresh timer: a screen that stops refreshing stops pinging, and a
+        controller that says nothing for long loses the controls (the vehicles hold)."""
+        now = time.monotonic()
+        if self.running and now - self._last_ping >= PING_EVERY_S:
+            self._last_ping = now
+            try:
+                self._write({"type": "ping"})
+            except OSError:
+                pass
 
     def pop_frames(self) -> list[tuple[Frame, ...]]:
         out = []
@@ -322,26 +316,23 @@ class RuntimeThread:
                 return out
 
 
-def fleet_factory(cfg: Config, link_kind: str, vehicle_url: str | None, mocap: str | None,
-                  log_stem: str | None = None) -> Callable[..., Any]:
-    """The factory `RuntimeThread` calls: `groundstation.fleet.build`, the daemon's wiring (the same
-    links, mocap adapters, flight logs and raw MAVLink logs), on the runtimes' own thread and loop."""
-    from groundstation import fleet
+def find_live(log_dir: str | Path) -> Path:
+    """The newest control socket under `log_dir` that a ground station answers on."""
+    def mtime(p: Path) -> float:
+        try:
+            return p.stat().st_mtime
+        except OSError:
+            return 0.0
 
-    def make(on_event):
-        return fleet.build(cfg, link_kind, vehicle_url, mocap, log_stem, on_event)
-    return make
-
-
-_COMMANDS = {400: "arm/disarm", 176: "set mode", 21: "land", 511: "message interval", 512: "request message",
-             520: "capabilities"}
-_RESULTS = {0: "accepted", 1: "temporarily rejected", 2: "denied", 3: "unsupported", 4: "failed", 5: "in progress",
-            6: "cancelled"}
-
-
-def _command_name(cmd: int) -> str:
-    return _COMMANDS.get(cmd, f"command {cmd}")
+    for path in sorted(Path(log_dir).glob("**/*.sock"), key=mtime, reverse=True):
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+            try:
+                probe.connect(str(path))
+                return path
+            except OSError:
+                continue  # a daemon that was killed left it
+    raise ConnectionError(f"no ground station answers under {log_dir}/ (its control socket, *.sock)")
 
 
-def _result_name(result: int) -> str:
-    return _RESULTS.get(result, f"result {result}")
+def _colon(text: str | None) -> str:
+    return f": {text}" if text else ""

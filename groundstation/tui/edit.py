@@ -7,7 +7,8 @@ The edit line takes assignments separated by spaces or `;`:
     threshold=0.4    switching threshold (N)           dwell=0.5          dwell time (s)
 
 Every value goes through `Config.replace`, so an out-of-range value raises the same one-line
-`ConfigError` a config file would, and nothing changes.
+`ConfigError` a config file would, and nothing changes. The daemon parses the line the screen sends
+(`commands.FleetCommands.edit`), against the config in force there.
 """
 
 from __future__ import annotations
@@ -30,15 +31,14 @@ AXES = {"x": 0, "y": 1, "z": 2}
 _ASSIGN = re.compile(r"\s*([A-Za-z_]+)(?:\.([xyzXYZ]))?\s*=\s*(\[[^\]]*\]|[^\s;\[]+)\s*[;,]?")
 
 
-def current_text(cfg: Config) -> str:
-    """The edit line pre-filled with the values in force."""
-    a, s = cfg.admittance, cfg.switching
-
+def current_text(mass_kg, damping_ns_per_m, stiffness_n_per_m, threshold_n: float, dwell_s: float) -> str:
+    """The edit line pre-filled with these values (the ones in force: the screen has them from the
+    daemon's status frames)."""
     def vec(v) -> str:
         return ",".join(f"{x:g}" for x in v)
 
-    return (f"M={vec(a.mass_kg)} D={vec(a.damping_ns_per_m)} K={vec(a.stiffness_n_per_m)} "
-            f"threshold={s.threshold_n:g} dwell={s.dwell_s:g}")
+    return (f"M={vec(mass_kg)} D={vec(damping_ns_per_m)} K={vec(stiffness_n_per_m)} "
+            f"threshold={threshold_n:g} dwell={dwell_s:g}")
 
 
 def _number(text: str, where: str) -> float:

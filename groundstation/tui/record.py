@@ -43,17 +43,16 @@ async def _fly(out: Path, size: tuple[int, int], write_json: bool = True, screen
     from textual import events as tevents
 
     from groundstation import config
-    from groundstation.tui import simproc
-    from groundstation.tui.app import TuiOptions, make_app
+    from groundstation.tui.app import TuiOptions, make_app, start_daemon
+    from groundstation.tui.backend import DaemonClient
     from groundstation.tui.screenshot import save_png
 
     work = Path(tempfile.mkdtemp(prefix="tui-record-"))
-    cfg = config.load().replace("log", dir=str(work))
-    sim = simproc.start(work)
-    opts = TuiOptions(vehicle_url=sim.vehicle_url, mocap=sim.mocap, hand_address=sim.hand, log_stem="flight")
-    app = make_app(cfg, opts)
-    sys.setswitchinterval(0.0005)
-    app.backend.start()
+    child = start_daemon(config.load().replace("log", dir=str(work)), TuiOptions(), sim=True)
+    child.wait_ready()
+    client = DaemonClient(child.path)
+    client.connect()
+    app = make_app(client, TuiOptions())
 
     async def until(pred, timeout_s: float) -> None:
         t0 = time.monotonic()
@@ -86,12 +85,14 @@ async def _fly(out: Path, size: tuple[int, int], write_json: bool = True, screen
             if screenshot:
                 app.save_screenshot("tui.svg", str(out))
                 save_png(app, out / "tui.png")
-            app.post_message(tevents.Key("q", "q"))
+            for k in ("q", "l"):  # quit: land first
+                app.post_message(tevents.Key(k, k))
+                await asyncio.sleep(0.1)
             await until(lambda: not app.is_running, 40)
     finally:
         app.hand.close()
-        app.backend.stop()
-        sim.stop()
+        client.close()
+        child.wait(30)
     print(f"recorded into {out} (flight logs in {work})")
 
 

@@ -1,5 +1,8 @@
 """`groundstation tui --sim`: the simulated vehicle as its own process, as `groundstation demo` runs it.
 
+`plan` picks the ports and writes the command line; `launch` starts it (in the TUI's daemon, which
+owns the vehicle: it must outlive the TUI).
+
 The two processes talk only over UDP (MAVLink 2, the mocap stream and the hand port), on free ports
 of 127.0.0.1 unless a `--vehicle udpin:HOST:PORT` names the MAVLink one. With `count` N > 1 one
 `sim-vehicle --count N` simulates the fleet: vehicle k has sysid + k − 1, body quad<k>, MAVLink and
@@ -64,12 +67,25 @@ def free_udp_ports(count: int, attempts: int = 50) -> int:
 
 
 @dataclass
-class SimProcess:
-    proc: subprocess.Popen
+class SimPlan:
+    """A `sim-vehicle` command line with its ports chosen: picklable, so the process that plans it
+    (the TUI) need not be the one that starts it (the TUI's daemon, `daemonproc`)."""
+
+    cmd: list[str]
+    out_dir: Path
     vehicle_url: str  # what the ground station listens on
     mocap: str  # the ground station's --mocap spec
     hand: str  # HOST:PORT of the vehicle's hand port (a fleet: vehicle k's is PORT + k − 1)
     truth_log: Path  # a fleet: vehicle k's is truth_<k>.csv beside it
+
+
+@dataclass
+class SimProcess:
+    proc: subprocess.Popen
+    vehicle_url: str
+    mocap: str
+    hand: str
+    truth_log: Path
     ready_line: str
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
@@ -83,11 +99,12 @@ class SimProcess:
         return self.proc.returncode
 
 
-def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_url: str | None = None,
-          sim_config: str | None = None, mocap_port: int | None = None, hand_port: int | None = None,
-          signing_key: str | None = None, count: int = 1) -> SimProcess:
-    """Start `sim-vehicle` (`count` vehicles) and wait for its ready line; ConfigError if it does not
-    come up. `vehicle_url`, `hand_port`: the first vehicle's (vehicle k's: port + k − 1)."""
+def plan(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_url: str | None = None,
+         sim_config: str | None = None, mocap_port: int | None = None, hand_port: int | None = None,
+         signing_key: str | None = None, count: int = 1, extra: tuple[str, ...] = ()) -> SimPlan:
+    """The command line of `sim-vehicle` (`count` vehicles) on free ports unless given.
+    `vehicle_url`, `hand_port`: the first vehicle's (vehicle k's: port + k − 1); `extra`: more flags
+    (e.g. a pose server, `--qualisys HOST:PORT`)."""
     if vehicle_url is None:
         host, port = "127.0.0.1", free_udp_ports(count)
         vehicle_url = f"udpin:{host}:{port}"
@@ -112,9 +129,15 @@ def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_u
         cmd += ["--config", sim_config]
     if signing_key:  # the vehicle signs with the same key, as in the demo
         cmd += ["--signing-key", signing_key]
-    err_path = out_dir / "sim-vehicle.stderr.txt"  # a file, not a pipe: nothing can fill up and block it
+    cmd += list(extra)
+    return SimPlan(cmd, out_dir, vehicle_url, f"sim:127.0.0.1:{mocap_port}", f"127.0.0.1:{hand_port}", truth)
+
+
+def launch(p: SimPlan) -> SimProcess:
+    """Start the planned `sim-vehicle` and wait for its ready line; ConfigError if it does not come up."""
+    err_path = p.out_dir / "sim-vehicle.stderr.txt"  # a file, not a pipe: nothing can fill up and block it
     with err_path.open("w") as err_file:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, cwd=REPO)
+        proc = subprocess.Popen(p.cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, cwd=REPO)
     deadline = time.monotonic() + READY_TIMEOUT_S
     line = ""
     while time.monotonic() < deadline:
@@ -129,4 +152,9 @@ def start(out_dir: Path, scenario: Path | None = None, sysid: int = 1, vehicle_u
             proc.kill()
         err = err_path.read_text().strip().splitlines()
         raise ConfigError(f"simulated vehicle did not start: {(err[-1] if err else line.strip()) or 'no ready line'}")
-    return SimProcess(proc, vehicle_url, f"sim:127.0.0.1:{mocap_port}", f"127.0.0.1:{hand_port}", truth, line.strip())
+    return SimProcess(proc, p.vehicle_url, p.mocap, p.hand, p.truth_log, line.strip())
+
+
+def start(out_dir: Path, **kw) -> SimProcess:
+    """Plan and start `sim-vehicle` in this process (see `plan` for the arguments)."""
+    return launch(plan(out_dir, **kw))

@@ -15,7 +15,8 @@ def cfg() -> config.Config:
 
 
 def test_the_line_starts_with_the_values_in_force_and_reads_back_unchanged(cfg):
-    text = edit.current_text(cfg)
+    a, sw = cfg.admittance, cfg.switching
+    text = edit.current_text(a.mass_kg, a.damping_ns_per_m, a.stiffness_n_per_m, sw.threshold_n, sw.dwell_s)
     assert text == "M=0.5,0.5,0.5 D=0.5,0.5,0.5 K=0,0,0 threshold=0.3 dwell=0.3"
     new, changed = edit.parse(cfg, text)
     assert new == cfg and changed == set()

@@ -1,4 +1,5 @@
-"""The fleet view: three simulated vehicles (one `sim-vehicle --count 3` over UDP) in one TUI.
+"""The fleet view: three simulated vehicles (one `sim-vehicle --count 3` over UDP, flown by the TUI's
+daemon) in one TUI.
 
 The table has a row per vehicle; its cursor selects the vehicle of the detailed view, the edit line
 and the push keys; take-off and kill act on all of them; a push moves the selected vehicle only."""
@@ -7,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import csv
-import time
 
 from conftest import FLEET_SIZE
 from textual.widgets import Input
@@ -42,7 +42,7 @@ def truth_rows(path):
 
 
 async def test_the_table_lists_every_vehicle_and_its_cursor_selects_the_detailed_view(fleet_app):
-    app, sim = fleet_app
+    app, flight = fleet_app
     async with app.run_test(size=(100, 30)) as pilot:
         await wait_until(pilot, lambda: len(app.frames) == FLEET_SIZE and all(f.connected for f in app.frames),
                          15, "every vehicle's heartbeat")
@@ -74,7 +74,7 @@ async def test_the_table_lists_every_vehicle_and_its_cursor_selects_the_detailed
         spacing = [abs(positions[i][0] - positions[j][0]) + abs(positions[i][1] - positions[j][1])
                    for i, j in ((0, 1), (0, 2), (1, 2))]
         assert min(spacing) > 0.8, positions  # each its own vehicle: spawned on a 1 m grid
-        assert app.hand.address[1] == int(sim.hand.rpartition(":")[2]) + 1  # vehicle 2's hand port
+        assert app.hand.address[1] == int(flight.hand.rpartition(":")[2]) + 1  # vehicle 2's hand port
 
         # the edit line changes the selected vehicle only (vehicle 2)
         await key(pilot, "e")
@@ -91,8 +91,8 @@ async def test_the_table_lists_every_vehicle_and_its_cursor_selects_the_detailed
         await wait_until(pilot, lambda: not app.is_running, 3, "the app to exit")
 
 
-async def test_take_off_flies_all_three_and_a_push_moves_only_the_selected_one(fleet_app, tmp_path):
-    app, sim = fleet_app
+async def test_take_off_flies_all_three_and_a_push_moves_only_the_selected_one(fleet_app):
+    app, flight = fleet_app
     async with app.run_test(size=(100, 30)) as pilot:
         await wait_until(pilot, lambda: len(app.frames) == FLEET_SIZE and all(f.connected for f in app.frames),
                          15, "every vehicle's heartbeat")
@@ -144,11 +144,11 @@ async def test_take_off_flies_all_three_and_a_push_moves_only_the_selected_one(f
         assert [f.mode for f in app.frames] == ["landed"] * FLEET_SIZE
         await key(pilot, "q")
         await wait_until(pilot, lambda: not app.is_running, 3, "the app to exit")
-    time.sleep(0.6)  # the truth logs flush every 0.5 s
+    assert flight.child.wait(15) == 0  # nothing flies: its daemon ended with it (the truth logs closed)
     for k in range(1, FLEET_SIZE + 1):
-        rows = truth_rows(sim.truth_log.with_name(f"truth_{k}.csv"))
+        rows = truth_rows(flight.truth_log.with_name(f"truth_{k}.csv"))
         assert rows[-1]["armed"] == "0" and any(r["armed"] == "1" and float(r["z_m"]) < -0.3 for r in rows), k
-        events = (tmp_path / f"flight-v{k}.events.txt").read_text()
+        events = (flight.dir / f"flight-v{k}.events.txt").read_text()
         for text in ("operator: arm + take-off", "operator: KILL confirmed", "KILL: forced disarm"):
             assert text in events, (k, text)
         assert ("interaction: |f|" in events) == (k == 2), k

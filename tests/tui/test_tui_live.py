@@ -1,12 +1,11 @@
-"""The TUI against the simulated vehicle over UDP (a separate `sim-vehicle` process), driven by the
-Pilot: keys fly it, a hand push shows as interaction, kill needs its confirmation key and disarms,
-and quitting lands first."""
+"""The TUI on its own daemon (a separate process, as `groundstation tui --sim` starts it), which flies
+the simulated vehicle over UDP, driven by the Pilot: keys fly it, a hand push shows as interaction,
+kill needs its confirmation key and disarms, and quitting asks, then lands first."""
 
 from __future__ import annotations
 
 import asyncio
 import csv
-import time
 
 from textual.widgets import Input, Static
 from tui_helpers import key, wait_until
@@ -30,8 +29,8 @@ def force_bar_line(app) -> str:
     return next(line for line in screen_text(app).splitlines() if line.lstrip().startswith("|f̂|"))
 
 
-async def test_keys_take_off_a_push_shows_interaction_and_quit_lands_first(live_app, tmp_path):
-    app, sim = live_app
+async def test_keys_take_off_a_push_shows_interaction_and_quit_lands_first(live_app):
+    app, flight = live_app
     async with app.run_test(size=(80, 24)) as pilot:
         await wait_until(pilot, lambda: app.latest.connected, 10, "the vehicle's heartbeat")
         assert "IDLE" in screen_text(app) and "disarmed" in screen_text(app)
@@ -41,7 +40,8 @@ async def test_keys_take_off_a_push_shows_interaction_and_quit_lands_first(live_
         editor, line = app.query_one(ParamEditor), app.query_one("#edit-input", Input)
         assert editor.is_open and line.value.startswith("M=0.5,0.5,0.5 D=0.5,0.5,0.5")
         line.value = "M=0"
-        await key(pilot, "enter")
+        await key(pilot, "enter")  # the daemon validates it, and answers
+        await wait_until(pilot, lambda: str(app.query_one("#edit-msg", Static).render()) != "", 2, "the answer")
         message = str(app.query_one("#edit-msg", Static).render())
         assert message == "[admittance] mass_kg = 0.0: must be > 0.0", message
         await pilot.pause(0.3)
@@ -82,22 +82,28 @@ async def test_keys_take_off_a_push_shows_interaction_and_quit_lands_first(live_
         await wait_until(pilot, lambda: app.latest.mode == "position", 2, "position after hold")
         assert app.latest.position[0] > 0.05  # it gave way northwards
 
-        # quit lands first, and exits only once the vehicle is down and disarmed
+        # quit asks (it flies); l lands first, and it exits only once the vehicle is down and disarmed
         await key(pilot, "q")
+        await pilot.pause(0.15)
+        assert "QUIT? l land f fly Esc" in screen_text(app) and app.latest.mode == "position"
+        await key(pilot, "escape")  # stays
+        await pilot.pause(0.15)
+        assert "QUIT?" not in screen_text(app) and app.is_running
+        await key(pilot, "q", "l")
         await pilot.pause(0.3)
         assert app.is_running and app.latest.mode == "landing"
         await wait_until(pilot, lambda: not app.is_running, 30, "the app to exit after landing")
-    time.sleep(0.6)  # the truth log flushes every 0.5 s
-    rows = truth_rows(sim.truth_log)
+    assert app.quit_how == "stopped" and flight.child.wait(15) == 0  # its daemon ends with it
+    rows = truth_rows(flight.truth_log)
     assert rows[-1]["armed"] == "0" and abs(float(rows[-1]["z_m"])) < 0.05
-    events = (tmp_path / "flight.events.txt").read_text()
+    events = (flight.dir / "flight.events.txt").read_text()
     for text in ("operator: arm + take-off", "admittance M=", "switching threshold=", "interaction: |f|",
                  "hold (operator)", "operator: land", "touchdown", "disarmed"):
         assert text in events, text
 
 
-async def test_kill_needs_y_within_two_seconds_then_disarms(live_app, tmp_path):
-    app, sim = live_app
+async def test_kill_needs_y_within_two_seconds_then_disarms(live_app):
+    app, flight = live_app
     async with app.run_test(size=(80, 24)) as pilot:
         await wait_until(pilot, lambda: app.latest.connected, 10, "the vehicle's heartbeat")
         await key(pilot, "t")
@@ -108,15 +114,22 @@ async def test_kill_needs_y_within_two_seconds_then_disarms(live_app, tmp_path):
         await pilot.pause(2.2)  # no y: nothing happens
         assert app.latest.armed and "KILL?" not in screen_text(app)
         await key(pilot, "k", "y")
+        sent = app.backend.kill_sent_t
         await wait_until(pilot, lambda: not app.latest.armed, 3, "the vehicle's heartbeat to report disarmed")
         await pilot.pause(0.3)
         assert app.latest.mode == "landed"
         await key(pilot, "q")  # not flying: exits at once
         await wait_until(pilot, lambda: not app.is_running, 3, "the app to exit")
-    time.sleep(0.6)
-    rows = truth_rows(sim.truth_log)
+    assert flight.child.wait(15) == 0
+    rows = truth_rows(flight.truth_log)
     assert rows[-1]["armed"] == "0"
     assert any(r["armed"] == "1" and float(r["z_m"]) < -0.3 for r in rows)  # it was killed in the air
-    events = (tmp_path / "flight.events.txt").read_text()
+    # from the kill leaving the screen to the vehicle disarmed, on the one monotonic clock of this
+    # machine (the truth log's t_mono_s: a row every 10 ms, so this overstates it by up to 10 ms)
+    disarmed = next(float(r["t_mono_s"]) for r in rows if float(r["t_mono_s"]) > sent and r["armed"] == "0")
+    assert disarmed - sent < 0.05, disarmed - sent
+    events = (flight.dir / "flight.events.txt").read_text()
     assert "kill not confirmed: cancelled" not in events  # a UI message, not a flight event...
     assert "KILL: forced disarm" in events and "kill acknowledged" in events
+    shown = [e.text for e in app.recent_events]
+    assert any(t.startswith("ack kill: accepted by the ground station") for t in shown), shown

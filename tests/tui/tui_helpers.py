@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation import config
 from groundstation.config import ConfigError
-from groundstation.tui.app import GroundStationApp
+from groundstation.tui.app import GroundStationApp, TuiOptions, make_app
+from groundstation.tui.backend import DaemonClient
+from groundstation.tui.daemonproc import DaemonChild
+from groundstation.tui.hand import Hand, parse_address
 
 # Shorter flights than the defaults (the tests are about the screen and the keys, not the mission),
 # and a mocap watchdog that tolerates a shared, busy 2-core test machine.
@@ -54,3 +60,47 @@ async def key(pilot, *keys: str) -> None:
 
 def static_app(**kw) -> GroundStationApp:
     return GroundStationApp(t0=0.0, **kw)
+
+
+@dataclass
+class Flight:
+    """What a test needs of the daemon the TUI started: its process, log directory, truth log."""
+
+    child: DaemonChild
+    app: GroundStationApp
+
+    @property
+    def dir(self) -> Path:
+        return self.child.path.parent
+
+    @property
+    def truth_log(self) -> Path:
+        return self.dir / "truth.csv"
+
+    @property
+    def hand(self) -> str:
+        return self.app.backend.about["hand"]
+
+
+def attach(child: DaemonChild, role: str = "control") -> GroundStationApp:
+    """The app as `groundstation tui` makes it on its daemon, not yet running. The Pilot presses
+    keys more slowly than a terminal repeats them: a push key is held 0.5 s per press."""
+    child.wait_ready()
+    client = DaemonClient(child.path, role)
+    client.connect()
+    app = make_app(client, TuiOptions())
+    if app.hand is not None:
+        app.hand.close()
+        app.hand = Hand(parse_address(client.about["hand"]), app.opts.hand_force_n, first_hold_s=0.6,
+                        repeat_hold_s=0.5)
+    return app
+
+
+def stop_daemon(child: DaemonChild, timeout_s: float = 30.0) -> None:
+    """End a daemon a test started (SIGINT: it lands first), and its simulator with it: they are
+    one process group of their own (the daemon's session)."""
+    if child.proc.poll() is None:
+        child.proc.send_signal(signal.SIGINT)
+        if child.wait(timeout_s) is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait(5)
