@@ -107,10 +107,12 @@ class FleetCommands:
             self._log("resume", rt)
         return all(await asyncio.gather(*(rt.resume() for rt in waiting)))
 
-    def hold_all(self) -> None:
-        """Every vehicle in interaction brakes and holds where it is (nobody holds the controls)."""
+    def hold_all(self) -> int:
+        """Nobody holds the controls: a vehicle in interaction brakes and holds where it is, and the
+        others go on with what they do (hold, land). How many fly."""
         for rt in self.runtimes:
             rt.loop.hold(time.monotonic())
+        return sum(rt.loop.mode not in (Mode.IDLE, Mode.LANDED) for rt in self.runtimes)
 
     # ---- one vehicle ------------------------------------------------------------------------
     def hold(self, index: int) -> None:

@@ -44,7 +44,10 @@ PUBLISH_HZ = 20.0
 HISTORY_S = 16.0  # of |f̂| per vehicle, for a screen that attaches (its plot shows 15 s)
 RECENT_EVENTS = 200  # replayed to a screen that attaches
 SETPOINT_RATE_WINDOW_S = 1.0
-WRITE_HIGH_WATER_BYTES = 64 * 1024  # ~30 status frames of one vehicle
+# A slow client's backlog is bounded on both sides of the kernel, so what it shows is never more than
+# ~2 s old: SO_SNDBUF (the kernel doubles it) and, above that, the transport's buffer.
+CLIENT_SNDBUF_BYTES = 32 * 1024
+WRITE_HIGH_WATER_BYTES = 32 * 1024  # ~25 status frames of one vehicle
 WRITE_LIMIT_BYTES = 1024 * 1024
 MAX_LINE_BYTES = 64 * 1024
 CONTROLLER_SILENCE_S = 5.0  # a client sends at least a ping a second
@@ -256,13 +259,18 @@ class ControlServer:
         client.token = secrets.token_hex(16)
 
     def gone(self, client: "_Client", why: str) -> None:
+        if client not in self.clients:
+            return  # never said hello
         self.clients.discard(client)
+        if client.status_dropped:
+            self._broadcast_event(time.monotonic(), f"{client.who} left: {client.status_dropped} status frames "
+                                  "were not sent to it (it read too slowly)", INFO)
         if client is not self.controller:
             return
         self.controller = None
         what = "let go of the controls" if client.detached else f"lost ({why})"
-        self._flight_event(f"control: {client.who} {what}: flying vehicles hold")
-        self.commands.hold_all()
+        flying = self.commands.hold_all()
+        self._flight_event(f"control: {client.who} {what}: {f'{flying} flying, holding' if flying else 'nothing flies'}")
 
     async def _watch_controller(self) -> None:
         while True:
@@ -392,6 +400,7 @@ class _Client(asyncio.Protocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport
         sock = transport.get_extra_info("socket")
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, CLIENT_SNDBUF_BYTES)
         pid, uid, _ = struct.unpack("3i", sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))
         self.who = f"pid {pid} (since {time.strftime('%H:%M:%S')})"
         if uid not in (os.getuid(), 0):  # the socket is 0600; this is belt and braces

@@ -7,7 +7,7 @@ import asyncio
 import contextlib
 
 import pytest
-from tui_helpers import Flight, attach, flight_config, stop_daemon
+from tui_helpers import FLEET_SIZE, Flight, attach, flight_config, stop_daemon
 
 from groundstation.tui.app import TuiOptions, start_daemon
 
@@ -33,9 +33,6 @@ async def live_app(tmp_path):
     """(app, flight): the TUI on its daemon, which flies one simulated vehicle."""
     async with flying_app(flight_config(tmp_path), TuiOptions()) as pair:
         yield pair
-
-
-FLEET_SIZE = 3
 
 
 @pytest.fixture

@@ -9,9 +9,8 @@ from __future__ import annotations
 import asyncio
 import csv
 
-from conftest import FLEET_SIZE
 from textual.widgets import Input
-from tui_helpers import key, static_app, wait_until
+from tui_helpers import FLEET_SIZE, key, static_app, wait_until
 
 from groundstation.tui.frame import Frame
 from groundstation.tui.screenshot import screen_text

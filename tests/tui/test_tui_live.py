@@ -100,6 +100,11 @@ async def test_keys_take_off_a_push_shows_interaction_and_quit_lands_first(live_
     for text in ("operator: arm + take-off", "admittance M=", "switching threshold=", "interaction: |f|",
                  "hold (operator)", "operator: land", "touchdown", "disarmed"):
         assert text in events, text
+    # each command the screen sent was acknowledged by the ground station, in the screen's log
+    shown = [e.text for e in app.recent_events]
+    for cmd in ("edit", "takeoff", "admittance", "hold", "land"):
+        assert f"ack {cmd}: accepted by the ground station" in shown, cmd
+    assert "edit: [admittance] mass_kg = 0.0: must be > 0.0" in shown  # and the refused one, refused
 
 
 async def test_kill_needs_y_within_two_seconds_then_disarms(live_app):

@@ -23,6 +23,9 @@ TEST_CONFIG = {
 }
 
 
+FLEET_SIZE = 3  # the fleet fixture's
+
+
 def flight_config(log_dir: Path) -> config.Config:
     cfg = config.load().replace("log", dir=str(log_dir))
     for section, values in TEST_CONFIG.items():
@@ -104,3 +107,25 @@ def stop_daemon(child: DaemonChild, timeout_s: float = 30.0) -> None:
         if child.wait(timeout_s) is None:
             os.killpg(child.pid, signal.SIGKILL)
             child.wait(5)
+
+
+def alive(pid: int) -> bool:
+    """A process some other process started (not our child: no wait()) is still there (a zombie
+    nobody has reaped yet is not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+def stop_pid(pid: int, timeout_s: float = 30.0) -> None:
+    """End a daemon some other process started (a TUI under test): SIGINT (it lands first), then its
+    whole process group (its session: the simulator with it)."""
+    if not alive(pid):
+        return
+    os.kill(pid, signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    while alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if alive(pid):
+        os.killpg(pid, signal.SIGKILL)
