@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import pickle
+import signal
 import subprocess
 import sys
 import time
@@ -89,6 +90,10 @@ def main() -> int:
         return 2
     finally:
         if sim is not None:
+            # the daemon is done and its signal handlers with it: a late SIGINT / SIGTERM must not
+            # cut this short and leave the simulator running
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             time.sleep(TRUTH_AFTER_DAEMON_S)
             sim.stop()
 
