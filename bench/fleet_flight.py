@@ -45,7 +45,7 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
-def _start_sims(n: int, mav_port: int, mocap_port: int, rate_hz: float, out: Path) -> list[subprocess.Popen]:
+def start_sims(n: int, mav_port: int, mocap_port: int, rate_hz: float, out: Path) -> list[subprocess.Popen]:
     base = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{mav_port}",
             "--mocap", f"127.0.0.1:{mocap_port}", "--mocap-rate", str(rate_hz)]
     sims = []
@@ -55,13 +55,22 @@ def _start_sims(n: int, mav_port: int, mocap_port: int, rate_hz: float, out: Pat
             cmd += ["--count", str(min(VEHICLES_PER_SIM, n - first + 1)), "--first", str(first), "--fleet-size", str(n)]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(out / f"sim{first}.err", "w"), text=True)
         sims.append(proc)
-        line = _readline(proc, READY_TIMEOUT_S)
+        line = readline(proc, READY_TIMEOUT_S)
         if not line.startswith("sim-vehicle ready"):
             raise RuntimeError(f"sim-vehicle did not start: {line!r}")
     return sims
 
 
-def _readline(proc: subprocess.Popen, timeout_s: float) -> str:
+def start_daemon(n: int, mav_port: int, mocap_port: int, out: Path, *extra: str) -> subprocess.Popen:
+    """The real `groundstation daemon --vehicles n --json`, as a user starts it; stderr to out/daemon.err."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(n), "--json",
+         "--mocap", f"sim:127.0.0.1:{mocap_port}", "--set", f"link.url=udpin:127.0.0.1:{mav_port}",
+         "--set", f"log.dir={out}", *extra],
+        stdout=subprocess.PIPE, stderr=open(out / "daemon.err", "w"), text=True)
+
+
+def readline(proc: subprocess.Popen, timeout_s: float) -> str:
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
     if not sel.select(timeout_s):
@@ -76,20 +85,16 @@ def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
     mocap_port = mav_port + n
     sims, daemon = [], None
     try:
-        sims = _start_sims(n, mav_port, mocap_port, mocap_rate_hz, out)
-        daemon = subprocess.Popen(
-            [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(n), "--json",
-             "--mocap", f"sim:127.0.0.1:{mocap_port}", "--set", f"link.url=udpin:127.0.0.1:{mav_port}",
-             "--set", f"log.dir={out}"],
-            stdout=subprocess.PIPE, stderr=open(out / "daemon.err", "w"), text=True)
+        sims = start_sims(n, mav_port, mocap_port, mocap_rate_hz, out)
+        daemon = start_daemon(n, mav_port, mocap_port, out)
         try:
-            _wait_hovering(daemon, n, out)
+            wait_hovering(daemon, n, out)
         except FleetFailed as exc:
             return {"vehicles": n, "mocap_rate_hz": mocap_rate_hz, "failed": str(exc)}
         t0, cpu0 = time.monotonic(), cpu_seconds(daemon.pid)
         sim_cpu0 = [cpu_seconds(p.pid) for p in sims]
         while time.monotonic() < t0 + window_s:
-            _readline(daemon, 0.5)  # keep its stdout drained
+            readline(daemon, 0.5)  # keep its stdout drained
         t1, cpu1 = time.monotonic(), cpu_seconds(daemon.pid)
         sim_cpu = sum(cpu_seconds(p.pid) - c for p, c in zip(sims, sim_cpu0)) / (t1 - t0)
         daemon.send_signal(signal.SIGUSR2)  # the measurement is over: stop the motors where they are
@@ -98,11 +103,11 @@ def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
         daemon.communicate(timeout=30)
         return _figures(out, n, mocap_rate_hz, t0, t1, (cpu1 - cpu0) / (t1 - t0), sim_cpu, len(sims))
     finally:
-        _stop([daemon] if daemon else [], sims)
+        stop([daemon] if daemon else [], sims)
         shutil.rmtree(out, ignore_errors=True)
 
 
-def _stop(daemons: list[subprocess.Popen], sims: list[subprocess.Popen]) -> None:
+def stop(daemons: list[subprocess.Popen], sims: list[subprocess.Popen]) -> None:
     for proc in daemons + sims:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -113,14 +118,14 @@ def _stop(daemons: list[subprocess.Popen], sims: list[subprocess.Popen]) -> None
             proc.kill()
 
 
-def _wait_hovering(daemon: subprocess.Popen, n: int, out: Path) -> None:
+def wait_hovering(daemon: subprocess.Popen, n: int, out: Path) -> None:
     """Until every vehicle reports mode `position` (took off, calibrated, holding)."""
     modes: dict[int, str] = {}
     deadline = time.monotonic() + HOVER_TIMEOUT_S
     while time.monotonic() < deadline:
         if daemon.poll() is not None:
             raise FleetFailed(_why(out, f"the daemon exited ({daemon.returncode})"))
-        line = _readline(daemon, 1.0)
+        line = readline(daemon, 1.0)
         if not line.startswith("{"):
             continue
         snap = json.loads(line)

@@ -1,4 +1,4 @@
-"""`groundstation bench`: the estimator, tick-latency and scale benchmarks, one table each.
+"""`groundstation bench`: the estimator, tick-latency, scale and attached-TUI benchmarks, one table each.
 
 --quick keeps the run under 3 minutes (shorter hover windows, fleets up to 32); --json FILE writes
 every figure; --markdown FILE writes the tables with the machine they ran on (BENCHMARKS.md).
@@ -32,22 +32,26 @@ def machine() -> str:
 
 
 def run(quick: bool, say=print) -> dict:
-    from bench import scale, tick_latency, ukf  # the benchmarks import the whole stack: not for --help
+    from bench import scale, tick_latency, tui_attached, ukf  # they import the whole stack: not for --help
 
     plan = QUICK if quick else FULL
     started = time.monotonic()
-    say(f"[1/3] estimator: stock filterpy UKF vs the project's, {plan['ukf_steps']} steps ...")
+    say(f"[1/4] estimator: stock filterpy UKF vs the project's, {plan['ukf_steps']} steps ...")
     est = ukf.run(plan["ukf_steps"])
     say(ukf.table(est))
-    say(f"[2/3] tick latency inside the daemon, 1 vehicle, {plan['window_s']:.0f} s per rate ...")
+    say(f"[2/4] tick latency inside the daemon, 1 vehicle, {plan['window_s']:.0f} s per rate ...")
     latency = tick_latency.run(plan["window_s"])
     say(tick_latency.table(latency))
     sizes = plan["fleet_sizes"]
-    say(f"[3/3] scale: N = {', '.join(map(str, sizes))} vehicles at 100 Hz, {plan['window_s']:.0f} s each ...")
+    say(f"[3/4] scale: N = {', '.join(map(str, sizes))} vehicles at 100 Hz, {plan['window_s']:.0f} s each ...")
     # one vehicle at 100 Hz was just measured: reuse it rather than fly it again
     fleets = [r for r in latency if r["mocap_rate_hz"] == scale.RATE_HZ] + scale.run(
         plan["window_s"], [n for n in sizes if n != 1])
     say(scale.table(fleets))
+    say(f"[4/4] tick latency with the TUI attached and repainting, beside headless, one flight, "
+        f"3 windows of {plan['window_s']:.0f} s ...")
+    attached = tui_attached.run(plan["window_s"])
+    say(tui_attached.table(attached))
     by_rate = {r["mocap_rate_hz"]: r for r in latency}
     return {
         "machine": machine(), "quick": quick, "duration_s": round(time.monotonic() - started, 1),
@@ -55,11 +59,14 @@ def run(quick: bool, say=print) -> dict:
         "tick_latency": latency,
         "tick_p50_ms_200hz": by_rate[200.0].get("tick_p50_ms"), "tick_p99_ms_200hz": by_rate[200.0].get("tick_p99_ms"),
         "scale": fleets, "max_vehicles_100hz": scale.max_vehicles(fleets),
+        "tui_attached": attached, "tui_p99_ratio": tui_attached.p99_ratio(attached),
     }
 
 
 def targets(result: dict) -> list[str]:
     """The issue's goals against this run, one line each."""
+    from bench import tui_attached
+
     est = result["ukf"]
     worst = max(est["max_rel_diff_mean"], est["max_rel_diff_cov"])
 
@@ -74,11 +81,16 @@ def targets(result: dict) -> list[str]:
            else "NOT met (the flight did not reach hover)"),
         f"- ≥ 32 vehicles at 100 Hz each from one ground-station process: {verdict(result['max_vehicles_100hz'] >= 32)} "
         f"(largest N measured holding 100 Hz with p99 < 5 ms: {result['max_vehicles_100hz']})",
+        f"- p99 tick latency with the TUI attached and repainting within {tui_attached.TARGET_P99_RATIO:g}× of "
+        f"headless, side by side in one flight: "
+        + (f"{verdict(ratio <= tui_attached.TARGET_P99_RATIO)} ({result['tui_attached']['tui']['p99_ms']:.3f} vs "
+           f"{result['tui_attached']['headless']['p99_ms']:.3f} ms, {ratio:.2f}×)"
+           if (ratio := result["tui_p99_ratio"]) is not None else "NOT met (the flight did not reach hover)"),
     ]
 
 
 def markdown(result: dict, command: str) -> str:
-    from bench import scale, tick_latency, ukf
+    from bench import scale, tick_latency, tui_attached, ukf
 
     return "\n".join([
         "# Benchmarks", "",
@@ -91,6 +103,8 @@ def markdown(result: dict, command: str) -> str:
         "```", tick_latency.table(result["tick_latency"]), "```", "",
         "## Scale: N vehicles at 100 Hz mocap from one ground-station process", "",
         "```", scale.table(result["scale"]), "```", "",
+        "## Tick latency with the operator's screen attached (`groundstation tui --attach`), beside headless", "",
+        "```", tui_attached.table(result["tui_attached"]), "```", "",
     ])
 
 

@@ -27,22 +27,30 @@ def test_holding_100_hz_needs_every_vehicle_at_rate_and_p99_below_5_ms():
 
 
 def test_the_report_names_the_machine_the_command_and_each_target():
-    from bench import run, ukf
+    from bench import run, tui_attached, ukf
 
     est = ukf.run(60)
     assert est["equal"] and est["ukf_speedup"] > 1.0
     row = {"vehicles": 1, "mocap_rate_hz": 200.0, "window_s": 2.0, "rate_hz_min": 200.0, "rate_hz_mean": 200.0,
            "tick_p50_ms": 0.5, "tick_p99_ms": 0.9, "tick_max_ms": 2.0, "ticks": 400, "cpu_percent": 20.0,
            "sim_cpu_percent": 10.0, "sim_processes": 1, "modes": ["position"]}
+    window = {"ticks": 1000, "p50_ms": 0.8, "max_ms": 2.0, "modes": ["position"], "daemon_cpu_percent": 8.0}
+    attached = {"window_s": 2.0, "terminal": "100x30", "tui_drawn_kb_s": 40.0,
+                "headless": dict(window, p99_ms=1.0, tui_cpu_percent=None),
+                "tui": dict(window, p99_ms=1.2, tui_cpu_percent=12.0)}
     result = {"machine": run.machine(), "quick": True, "duration_s": 1.0, "ukf": est, "ukf_speedup": est["ukf_speedup"],
               "tick_latency": [row], "tick_p50_ms_200hz": 0.5, "tick_p99_ms_200hz": 0.9,
-              "scale": [dict(row, mocap_rate_hz=100.0, vehicles=4)], "max_vehicles_100hz": 4}
+              "scale": [dict(row, mocap_rate_hz=100.0, vehicles=4)], "max_vehicles_100hz": 4,
+              "tui_attached": attached, "tui_p99_ratio": tui_attached.p99_ratio(attached)}
     text = run.markdown(result, "groundstation bench --quick")
     assert "cores" in result["machine"] and "`groundstation bench --quick`" in text
     lines = run.targets(result)
     assert "met (0.900 ms)" in lines[1] and "NOT met" in lines[2] and "N measured holding 100 Hz with p99 < 5 ms: 4" in lines[2]
-    for heading in ("## Estimator step", "## Tick latency", "## Scale"):
+    assert lines[3].endswith("met (1.200 vs 1.000 ms, 1.20×)") and "NOT" not in lines[3]
+    for heading in ("## Estimator step", "## Tick latency", "## Scale", "## Tick latency with the operator's screen"):
         assert heading in text
+    assert "p99 with the TUI / headless: 1.20 (target ≤ 1.5)" in tui_attached.table(attached)
+    assert "NOT met (the flight did not reach hover)" in run.targets(dict(result, tui_p99_ratio=None))[3]
 
 
 def test_a_fleet_that_cannot_be_flown_is_a_row_saying_why():
