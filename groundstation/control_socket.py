@@ -106,6 +106,7 @@ class ControlServer:
         self._server: asyncio.AbstractServer | None = None
         self._kill_sock: socket.socket | None = None
         self._tasks: list[asyncio.Task] = []
+        self._closing = False
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def start(self) -> None:
@@ -125,12 +126,13 @@ class ControlServer:
             self._tap_link(rt, self._prefix(i))
         self._tasks = [asyncio.create_task(self._publish()), asyncio.create_task(self._watch_controller())]
 
-    async def close(self, why: str = "the ground station stopped") -> None:
+    async def close(self, why: str) -> None:
         tasks = list(self._tasks)
         for task in tasks:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         bye = encode({"type": "bye", "why": why})
+        self._closing = True
         for client in list(self.clients):
             client.send(bye)
             client.close()
@@ -259,8 +261,8 @@ class ControlServer:
         client.token = secrets.token_hex(16)
 
     def gone(self, client: "_Client", why: str) -> None:
-        if client not in self.clients:
-            return  # never said hello
+        if client not in self.clients or self._closing:
+            return  # it never said hello, or the daemon is ending
         self.clients.discard(client)
         if client.status_dropped:
             self._broadcast_event(time.monotonic(), f"{client.who} left: {client.status_dropped} status frames "

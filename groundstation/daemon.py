@@ -74,10 +74,17 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
 
     fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, stem, on_event)
     stop = asyncio.Event()
+    ending = ["it ended"]  # why, for the screens' last line
+
+    def end(why: str) -> None:
+        ending[0] = why
+        stop.set()
+
     try:
         server = ControlServer(fleet, FleetCommands(fleet, lambda text: server.warn(text)),
-                               opts.control_path or default_path(cfg.log.dir, stem), stop.set,
-                               opts.stop_on_quit, opts.hand_address, opts.subtitle)
+                               opts.control_path or default_path(cfg.log.dir, stem),
+                               lambda: end("shut down by the operator"), opts.stop_on_quit, opts.hand_address,
+                               opts.subtitle)
         await server.start()
     except BaseException:
         await fleet.close()
@@ -90,7 +97,7 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         signals["count"] += 1
         if signals["count"] == 1:
             say(0, f"{signame}: landing (press Ctrl-C again to KILL)")
-            stop.set()
+            end(signame)
         else:
             asyncio.ensure_future(fleet.kill())
 
@@ -108,21 +115,25 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         while not stop.is_set():
             if deadline is not None and time.monotonic() >= deadline:
                 say(0, f"duration {opts.duration_s:.0f} s over: landing")
+                ending[0] = f"duration {opts.duration_s:.0f} s over"
                 break
             if opts.takeoff and fleet.all_landed:
+                ending[0] = "every vehicle landed"
                 break  # landed by themselves (failsafe, kill, vehicle)
             await asyncio.sleep(0.05)
         if not await fleet.land():
+            ending[0] += "; landing not confirmed"
             code = 1
     except (TimeoutError, FlightError) as exc:
         say(0, f"error: {exc}")
+        ending[0] = f"error: {exc}"
         await fleet.land(timeout_s=15.0)
         code = 1
     finally:
         status_task.cancel()
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
             loop.remove_signal_handler(sig)
-        await server.close("the ground station stopped" if code == 0 else "the ground station stopped (error)")
+        await server.close(ending[0])
         await fleet.close()
     for path in fleet.log_paths:
         say(0, f"flight log: {path}")

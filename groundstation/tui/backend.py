@@ -201,7 +201,7 @@ class DaemonClient:
             self.role, self._kill_token = msg["role"], msg.get("kill_token")
             self.events.append(Event(self.clock(), "you hold the controls", CMD))
         elif kind == "bye":
-            self.stop_reason = str(msg.get("why") or "the ground station stopped")
+            self.stop_reason = str(msg.get("why") or "it ended")
         elif kind == "error":
             self.events.append(Event(self.clock(), f"ground station: {msg.get('error')}", WARN))
 

@@ -125,7 +125,7 @@ async def test_a_killed_tui_leaves_the_vehicle_holding_and_a_new_one_attaches_an
             client.close()
         assert app.quit_how == "stopped"
         await asyncio.to_thread(wait_for, lambda: not watcher.running, 15, "the daemon to end")
-        assert watcher.stop_reason == "the ground station stopped"
+        assert watcher.stop_reason == "shut down by the operator"
         pid = watcher.about["pid"]
         await asyncio.to_thread(wait_for, lambda: not alive(pid), 15, "the daemon's process (and its simulator) to end")
         with (path.parent / "truth.csv").open() as f:
@@ -137,3 +137,27 @@ async def test_a_killed_tui_leaves_the_vehicle_holding_and_a_new_one_attaches_an
             watcher.close()
             await asyncio.to_thread(stop_pid, watcher.about["pid"])  # should it still fly after a failure
         term.close()
+
+
+def test_attach_takes_the_ground_station_as_it_is_and_says_when_there_is_none(tmp_path, capsys):
+    from groundstation import cli
+
+    assert cli.main(["tui", "--attach", "--sim"]) == 2
+    assert "--attach takes the ground station as it is: no --sim" in capsys.readouterr().err
+    (tmp_path / "stale.sock").touch()  # not a ground station: skipped
+    assert cli.main(["tui", "--attach", "--set", f"log.dir='{tmp_path}'"]) == 2
+    assert f"no ground station answers under {tmp_path}/" in capsys.readouterr().err
+
+
+def test_a_daemon_that_cannot_start_is_one_line_of_its_own(tmp_path, capsys):
+    import socket
+
+    from groundstation import cli
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        code = cli.main(["tui", "--vehicle", f"udpin:127.0.0.1:{port}", "--set", f"log.dir='{tmp_path}'"])
+    err = capsys.readouterr().err
+    assert code == 2 and "groundstation: error: the ground station did not start: groundstation daemon: error:" in err
+    assert "Address already in use" in err
