@@ -193,8 +193,13 @@ class ControlServer:
 
     async def _publish(self) -> None:
         period = 1.0 / PUBLISH_HZ
+        loop = asyncio.get_running_loop()
+        due = loop.time()
         while True:
-            await asyncio.sleep(period)
+            # on a schedule, so that the work and a busy loop do not add up into a slower rate; after a
+            # stall longer than a period it starts afresh rather than catch up in a burst
+            due = max(due + period, loop.time())
+            await asyncio.sleep(due - loop.time())
             if not self.clients:
                 continue  # headless costs nothing
             try:

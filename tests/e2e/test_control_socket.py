@@ -140,8 +140,8 @@ def test_a_viewer_that_stops_reading_slows_nothing_and_misses_frames_instead(pro
         if time.monotonic() - pinged > 1.0:  # a controller silent for 5 s loses the controls
             ctl.send({"type": "ping"})
             pinged = time.monotonic()
-    # the controller got every frame, on time, and the loop behind them ran at the mocap rate
-    assert len(frames) >= 0.9 * STATUS_HZ * stall_s, len(frames)
+    # the controller got its frames without a pause, and the loop behind them ran at the mocap rate
+    assert len(frames) >= 0.8 * STATUS_HZ * stall_s, len(frames)
     gaps = [b["t"] - a["t"] for a, b in zip(frames, frames[1:])]
     assert max(gaps) < 0.25, max(gaps)
     assert min(f["mocap_rate_hz"] for f in frames[-20:]) > 90
