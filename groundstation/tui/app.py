@@ -2,8 +2,8 @@
 
 The daemon (`groundstation daemon`, here usually the TUI's own child: `daemonproc`) owns the
 vehicles and serves its control socket; this app is a `DaemonClient` of it (`backend.py`): it reads
-the frames the daemon pushes at `PUBLISH_HZ`, redraws at `refresh_hz` (≥ 10 Hz), and sends the
-operator's commands. Whatever happens to the screen, the control loop is in another process: a TUI
+the frames the daemon pushes (20 Hz), redraws at `refresh_hz` (≥ 10 Hz), and sends the operator's
+commands. Whatever happens to the screen, the control loop is in another process: a TUI
 that dies leaves the vehicle holding under the daemon, and `groundstation tui --attach` takes over.
 
 Keys (in the footer): t arm + take off, l land, h hold, a admittance on/off, e edit
