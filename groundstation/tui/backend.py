@@ -98,7 +98,7 @@ class DaemonClient:
                 time.sleep(0.05)
         sock.settimeout(IO_TIMEOUT_S)
         self._sock = sock
-        self._write({"type": "hello", "role": self.asked_role, "client": "groundstation tui"})
+        self._write({"type": "hello", "role": self.asked_role})
         hello, rest = None, []
         while hello is None:
             if time.monotonic() > deadline + IO_TIMEOUT_S:
@@ -129,14 +129,6 @@ class DaemonClient:
     @property
     def running(self) -> bool:
         return self._sock is not None and not self.stopped.is_set()
-
-    @property
-    def controls(self) -> bool:
-        return self.running and self.role == "control"
-
-    @property
-    def count(self) -> int:
-        return len(self.vehicles)
 
     @property
     def publish_hz(self) -> float:
