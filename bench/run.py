@@ -14,8 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-FULL = {"ukf_steps": 2000, "window_s": 10.0, "fleet_sizes": (1, 4, 16, 32, 64)}
-QUICK = {"ukf_steps": 2000, "window_s": 4.0, "fleet_sizes": (1, 4, 16, 32)}
+FULL = {"ukf_steps": 2000, "window_s": 10.0, "fleet_sizes": (1, 4, 16, 32, 64), "tui_cycles": 2}
+QUICK = {"ukf_steps": 2000, "window_s": 4.0, "fleet_sizes": (1, 4, 16, 32), "tui_cycles": 1}
 
 
 def machine() -> str:
@@ -49,8 +49,8 @@ def run(quick: bool, say=print) -> dict:
         plan["window_s"], [n for n in sizes if n != 1])
     say(scale.table(fleets))
     say(f"[4/4] tick latency with the TUI attached and repainting, beside headless, one flight, "
-        f"3 windows of {plan['window_s']:.0f} s ...")
-    attached = tui_attached.run(plan["window_s"])
+        f"{2 * plan['tui_cycles'] + 1} windows of {plan['window_s']:.0f} s ...")
+    attached = tui_attached.run(plan["window_s"], plan["tui_cycles"])
     say(tui_attached.table(attached))
     by_rate = {r["mocap_rate_hz"]: r for r in latency}
     return {

@@ -1,14 +1,15 @@
 """Tick latency with the operator's screen attached, beside headless, in one flight.
 
 One real `groundstation daemon` flies one simulated vehicle at 100 Hz mocap (the processes of
-bench/fleet_flight.py). Once it hovers, three windows of `window_s` follow: headless (no screen),
-then the real `groundstation tui --attach` in a pseudo-terminal (100×30, the terminal's output
-drained as an emulator would take it; hovering, every panel and the plot change on every refresh,
-so it repaints at its full rate), then headless again. The tick latency of each window comes from
-the flight log's `tick_latency_ms` (mocap datagram received → setpoint sent, inside the daemon), as
-in the other benchmarks; the CPU of the daemon and of the TUI over each window from /proc.
+bench/fleet_flight.py). Once it hovers, windows of `window_s` alternate: headless (no screen), then
+the real `groundstation tui --attach` in a pseudo-terminal (100×30, the terminal's output drained
+as an emulator would take it; hovering, every panel and the plot change on every refresh, so it
+repaints at its full rate), headless again, ... `cycles` times, ending headless: on a machine others
+share, slow changes of their load then fall on both kinds of window alike. The tick latency of
+each kind comes from the flight log's `tick_latency_ms` (mocap datagram received → setpoint sent,
+inside the daemon), as in the other benchmarks; the CPU of the daemon and of the TUI from /proc.
 
-Run: python -m bench.tui_attached [--window S]
+Run: python -m bench.tui_attached [--window S] [--cycles N]
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ TERMINAL_SIZE = (100, 30)
 TARGET_P99_RATIO = 1.5  # the issue's: p99 with a TUI attached within 1.5× of headless
 
 
-def run(window_s: float = 10.0) -> dict:
+def run(window_s: float = 10.0, cycles: int = 2) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-tui-"))
     mav_port = free_udp_ports(2)
     sims, daemon, term = [], None, None
@@ -59,27 +60,29 @@ def run(window_s: float = 10.0) -> dict:
             cpu[kind].append(((cpu_seconds(daemon.pid) - c0) / (t1 - t0),
                               (cpu_seconds(extra_pid) - e0) / (t1 - t0) if extra_pid else None))
 
+        drawn = 0
         measure("headless")
-        term = Terminal([sys.executable, "-m", "groundstation.cli", "tui", "--attach", str(sock)], TERMINAL_SIZE)
-        settle = time.monotonic()
-        while time.monotonic() < settle + TUI_SETTLE_S:
-            readline(daemon, 0.5)
-        if term.proc.poll() is not None:
-            return {"failed": f"the TUI did not start: {term.tail().strip()[-200:]}"}
-        drawn0 = term.drawn_bytes
-        measure("tui", term.pid)
-        drawn_per_s = (term.drawn_bytes - drawn0) / window_s
-        term.close()
-        term = None
-        measure("headless")
+        for _ in range(cycles):
+            term = Terminal([sys.executable, "-m", "groundstation.cli", "tui", "--attach", str(sock)], TERMINAL_SIZE)
+            settle = time.monotonic()
+            while time.monotonic() < settle + TUI_SETTLE_S:
+                readline(daemon, 0.5)
+            if term.proc.poll() is not None:
+                return {"failed": f"the TUI did not start: {term.tail().strip()[-200:]}"}
+            drawn0 = term.drawn_bytes
+            measure("tui", term.pid)
+            drawn += term.drawn_bytes - drawn0
+            term.close()
+            term = None
+            measure("headless")
         daemon.send_signal(signal.SIGUSR2)  # the measurement is over: stop the motors where they are
         time.sleep(0.5)
         daemon.send_signal(signal.SIGINT)
         daemon.communicate(timeout=30)
         (csv,) = out.glob("flight-*.csv")
         log = flightlog.read(csv)
-        return {"window_s": window_s, "terminal": f"{TERMINAL_SIZE[0]}x{TERMINAL_SIZE[1]}",
-                "tui_drawn_kb_s": round(drawn_per_s / 1e3, 1),
+        return {"window_s": window_s, "cycles": cycles, "terminal": f"{TERMINAL_SIZE[0]}x{TERMINAL_SIZE[1]}",
+                "tui_drawn_kb_s": round(drawn / (cycles * window_s) / 1e3, 1),
                 "headless": _stats(log, windows["headless"], cpu["headless"]),
                 "tui": _stats(log, windows["tui"], cpu["tui"])}
     finally:
@@ -116,8 +119,8 @@ def table(result: dict) -> str:
         return f"did not reach hover: {result['failed']}"
     lines = [" screen                                  | ticks | p50 ms | p99 ms | max ms | daemon CPU % | TUI CPU %",
              "-----------------------------------------|-------|--------|--------|--------|--------------|----------"]
-    for kind, label in (("headless", "headless (before and after)"),
-                        ("tui", f"groundstation tui --attach ({result['terminal']})")):
+    for kind, label in (("headless", f"headless ({result['cycles'] + 1} windows)"),
+                        ("tui", f"tui --attach, {result['terminal']} ({result['cycles']} windows)")):
         r = result[kind]
         tui = f"{r['tui_cpu_percent']:9.1f}" if r["tui_cpu_percent"] is not None else "        -"
         lines.append(f" {label:<39} | {r['ticks']:5d} | {r['p50_ms']:6.3f} | {r['p99_ms']:6.3f} | {r['max_ms']:6.2f} "
@@ -130,8 +133,9 @@ def table(result: dict) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench.tui_attached", description=__doc__.split("\n\n")[0])
     parser.add_argument("--window", type=float, default=10.0, metavar="S", help="each measured window")
+    parser.add_argument("--cycles", type=int, default=2, metavar="N", help="TUI windows (each between headless ones)")
     args = parser.parse_args(argv)
-    print(table(run(args.window)))
+    print(table(run(args.window, args.cycles)))
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ def test_the_report_names_the_machine_the_command_and_each_target():
            "tick_p50_ms": 0.5, "tick_p99_ms": 0.9, "tick_max_ms": 2.0, "ticks": 400, "cpu_percent": 20.0,
            "sim_cpu_percent": 10.0, "sim_processes": 1, "modes": ["position"]}
     window = {"ticks": 1000, "p50_ms": 0.8, "max_ms": 2.0, "modes": ["position"], "daemon_cpu_percent": 8.0}
-    attached = {"window_s": 2.0, "terminal": "100x30", "tui_drawn_kb_s": 40.0,
+    attached = {"window_s": 2.0, "cycles": 1, "terminal": "100x30", "tui_drawn_kb_s": 40.0,
                 "headless": dict(window, p99_ms=1.0, tui_cpu_percent=None),
                 "tui": dict(window, p99_ms=1.2, tui_cpu_percent=12.0)}
     result = {"machine": run.machine(), "quick": True, "duration_s": 1.0, "ukf": est, "ukf_speedup": est["ukf_speedup"],
