@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--duration", type=float, metavar="S", help="land after S seconds")
     d.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
     d.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP)
+    d.add_argument("--control", metavar="SOCKET",
+                   help="the control socket the TUI attaches to (default: beside the flight log, <stem>.sock)")
     d.add_argument("--vehicles", type=int, metavar="N",
                    help="fly N vehicles numbered k = 1..N: sysid k, mocap body quad<k>, [link] url port + k - 1 "
                         "(or list them in the config's [[vehicles]])")
@@ -63,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly PX4 SITL's SIH quadrotor from this build folder instead (without DIR: $PX4_BUILD_DIR); "
                         "a hover on --mocap vehicle, docs/px4.md")
 
-    u = sub.add_parser("tui", help="the operator's terminal UI: the daemon's ground station with a screen and keys")
+    u = sub.add_parser("tui", help="the operator's terminal UI, a client of the daemon it starts (or attaches to)")
     _common(u)
     u.add_argument("--sim", action="store_true", help="start the simulated vehicle (as the demo does) and fly it")
     u.add_argument("--scenario", metavar="NAME|FILE", help="with --sim: the pushes the simulated vehicle feels")
@@ -75,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--vehicles", type=int, metavar="N",
                    help="fly N vehicles numbered k = 1..N (sysid k, mocap body quad<k>, [link] url port + k - 1), "
                         "shown as a table; with --sim: one sim-vehicle --count N")
+    u.add_argument("--attach", nargs="?", const="", metavar="SOCKET",
+                   help="attach to a running ground station's control socket (default: the newest live one "
+                        "under [log] dir) instead of starting one")
+    u.add_argument("--view", action="store_true", help="watch only: never take the controls")
 
     k = sub.add_parser("keygen", help="create a MAVLink 2 signing key file (32 random bytes, mode 0600)")
     k.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
@@ -136,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.vehicles is not None:
                 cfg = cfg.with_fleet(args.vehicles)
             opts = daemon.DaemonOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap, takeoff=not args.no_takeoff,
-                                        duration_s=args.duration, json_status=args.json)
+                                        duration_s=args.duration, json_status=args.json, control_path=args.control)
             return asyncio.run(daemon.run(cfg, opts))
         if args.command == "reproduce":
             from groundstation import reproduce
@@ -160,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
             from groundstation.tui import app as tui
 
             opts = tui.TuiOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap,
-                                  hand_force_n=args.hand_force, vehicles=args.vehicles)
+                                  hand_force_n=args.hand_force, vehicles=args.vehicles, attach=args.attach,
+                                  view=args.view)
             return tui.main(cfg, opts, sim=args.sim, scenario=args.scenario)
         if args.command == "demo":
             from groundstation import demo

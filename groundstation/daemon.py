@@ -6,6 +6,10 @@ SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resum
 With `json_status` it prints one status object per line, once a second, and a last one after
 landing (so the last line says how it ended: disarmed). Neither the status lines
 (stdout) nor the event lines (stderr) can block the control loop (`lines.LineWriter`).
+
+It serves the control socket (`control_socket.ControlServer`, beside the flight log unless
+`control_path` says where): the operator's screens attach there, see what it flies and, one at a
+time, command it; the daemon never waits for them.
 """
 
 from __future__ import annotations
@@ -17,8 +21,11 @@ import sys
 import time
 from dataclasses import dataclass
 
+from groundstation.commands import FleetCommands
 from groundstation.config import Config
+from groundstation.control_socket import ControlServer, default_path
 from groundstation.fleet import Fleet, build
+from groundstation.flightlog import FlightLog
 from groundstation.lines import LineWriter
 from groundstation.runtime import FlightError
 
@@ -32,6 +39,11 @@ class DaemonOptions:
     duration_s: float | None = None
     json_status: bool = False
     log_stem: str | None = None
+    control_path: str | None = None  # the control socket (default: beside the flight log, <stem>.sock)
+    # what the control socket tells the screens (the TUI's own daemon, `tui.daemonproc`):
+    stop_on_quit: bool = False  # a screen that quits ends the daemon (after landing)
+    hand_address: str | None = None  # a simulated vehicle's hand port (the push keys)
+    subtitle: str = ""
 
 
 async def run(cfg: Config, opts: DaemonOptions) -> int:
@@ -53,8 +65,32 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
 
 
 async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
-    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, opts.log_stem, say)
+    stem = opts.log_stem or FlightLog.default_stem()
+    server: ControlServer | None = None
+
+    def on_event(t: float, text: str) -> None:
+        say(t, text)
+        if server is not None:
+            server.event(t, text)
+
+    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, stem, on_event)
     stop = asyncio.Event()
+    ending = ["it ended"]  # why, for the screens' last line
+
+    def end(why: str) -> None:
+        ending[0] = why
+        stop.set()
+
+    try:
+        server = ControlServer(fleet, FleetCommands(fleet, lambda text: server.warn(text)),
+                               opts.control_path or default_path(cfg.log.dir, stem),
+                               lambda: end("shut down by the operator"), opts.stop_on_quit, opts.hand_address,
+                               opts.subtitle)
+        await server.start()
+    except BaseException:
+        await fleet.close()
+        raise
+    say(0, f"control socket: {server.path} (groundstation tui --attach {server.path})")
     signals = {"count": 0}
     loop = asyncio.get_running_loop()
 
@@ -62,7 +98,7 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         signals["count"] += 1
         if signals["count"] == 1:
             say(0, f"{signame}: landing (press Ctrl-C again to KILL)")
-            stop.set()
+            end(signame)
         else:
             asyncio.ensure_future(fleet.kill())
 
@@ -80,14 +116,18 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         while not stop.is_set():
             if deadline is not None and time.monotonic() >= deadline:
                 say(0, f"duration {opts.duration_s:.0f} s over: landing")
+                ending[0] = f"duration {opts.duration_s:.0f} s over"
                 break
             if opts.takeoff and fleet.all_landed:
+                ending[0] = "every vehicle landed"
                 break  # landed by themselves (failsafe, kill, vehicle)
             await asyncio.sleep(0.05)
         if not await fleet.land():
+            ending[0] += "; landing not confirmed"
             code = 1
     except (TimeoutError, FlightError) as exc:
         say(0, f"error: {exc}")
+        ending[0] = f"error: {exc}"
         await fleet.land(timeout_s=15.0)
         code = 1
     finally:
@@ -96,6 +136,7 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         _print_status(fleet, opts.json_status, out)
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
             loop.remove_signal_handler(sig)
+        await server.close(ending[0])
         await fleet.close()
     for path in fleet.log_paths:
         say(0, f"flight log: {path}")

@@ -10,6 +10,7 @@ and the report is measured against SIH's ground truth.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import signal
 import sys
@@ -28,6 +29,7 @@ TRUTH_AFTER_LANDING_S = 0.5  # let the simulator log the disarmed vehicle before
 PX4_HOVER_S = 30.0  # --px4: the hold the flight is measured on
 PX4_READY_TIMEOUT_S = 90.0  # PX4 boots in ~5 s; a busy 2-core machine takes longer
 SIM_STOP_TIMEOUT_S = 10.0  # sim-vehicle --px4 stops PX4 (SIGTERM, then SIGKILL after 5 s) before it exits
+DEMO_STOP_TIMEOUT_S = 45.0  # after the TUI: the daemon lands (the scenario's end, or a quit) and ends
 
 
 @dataclass
@@ -173,6 +175,68 @@ def _mavlink_port(ready_line: str, default: int) -> int:
     return default
 
 
+async def _headless(cfg: Config, dopts: daemon.DaemonOptions, commands: list[list[str]],
+                    px4: bool) -> tuple[int, Config]:
+    """The simulators as this process's children, the daemon in this process; (exit code, the
+    config flown: told the simulated vehicle's weighed mass)."""
+    sims = []
+    try:
+        for sim_cmd in commands:
+            sims.append(await asyncio.create_subprocess_exec(*sim_cmd, stdout=asyncio.subprocess.PIPE))
+            ready = (await asyncio.wait_for(sims[-1].stdout.readline(), PX4_READY_TIMEOUT_S if px4
+                                            else 20.0)).decode().strip()
+            if not ready.startswith("sim-vehicle ready"):
+                raise ConfigError(f"simulated vehicle did not start{': ' + ready if ready else ''}")
+            print(ready, file=sys.stderr, flush=True)
+            if len(sims) == 1:
+                cfg = told_what_it_weighs(cfg.replace("link", url=f"udpin:127.0.0.1:{_mavlink_port(ready, 0)}")
+                                          if px4 else cfg, ready)
+        return await daemon.run(cfg, dopts), cfg
+    finally:
+        await asyncio.sleep(TRUTH_AFTER_LANDING_S)
+        for sim in sims:
+            if sim.returncode is None:
+                sim.send_signal(signal.SIGINT)
+        for sim in sims:
+            try:
+                await asyncio.wait_for(sim.wait(), SIM_STOP_TIMEOUT_S)
+            except asyncio.TimeoutError:
+                sim.kill()  # with --px4 its PX4 gets SIGTERM from the kernel (px4_sitl: PDEATHSIG)
+
+
+def told_what_it_weighs(cfg: Config, ready_line: str) -> Config:
+    """`cfg` told the simulated vehicle's mass and inertia from its ready line, as its user would
+    weigh a real one, where the user has not set them."""
+    measured = {k: v for k, v in weighed(ready_line).items() if not cfg.user_set(f"vehicle.{k}")}
+    if not measured:
+        return cfg
+    cfg = cfg.replace("vehicle", **measured)
+    print(f"the simulated vehicle weighs {cfg.vehicle.mass_kg:g} kg: told to the ground station as its user "
+          "would (set [vehicle] mass_kg to fly it wrong)", file=sys.stderr, flush=True)
+    return cfg
+
+
+async def _in_tui(cfg: Config, dopts: daemon.DaemonOptions, opts: DemoOptions, path: Path, out: Path) -> int | None:
+    """The TUI's own daemon (`tui.daemonproc`) starts the simulated vehicle and flies the demo as
+    headless; the TUI attaches to it. The daemon's exit code, or None if the operator left it flying."""
+    from groundstation.control_socket import default_path
+    from groundstation.tui import app as tui
+    from groundstation.tui import daemonproc, simproc
+
+    extra = tuple(_sim_pose_server(opts)) + (("--airframe", opts.airframe) if opts.airframe else ())
+    plan = simproc.plan(out, path, cfg.vehicle.sysid, f"udpin:127.0.0.1:{opts.mavlink_port}", opts.sim_config,
+                        opts.mocap_port, opts.hand_port, cfg.link.signing_key_file or None, extra=extra)
+    dopts = dataclasses.replace(dopts, json_status=False, control_path=str(default_path(out, "flight")),
+                                stop_on_quit=True, hand_address=plan.hand, subtitle=f"demo, scenario {path.stem}")
+    child = daemonproc.start(daemonproc.Job(cfg, dopts, plan), out / "flight.daemon.txt")
+    await tui.session(child.path, tui.TuiOptions(), child)
+    code = await asyncio.get_running_loop().run_in_executor(None, child.wait, DEMO_STOP_TIMEOUT_S)
+    if code is None:
+        print(f"groundstation demo: it flies on, the report once it has landed is not written: "
+              f"groundstation tui --attach {child.path}", file=sys.stderr)
+    return code
+
+
 async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     if opts.px4 is not None:
         _check_px4(cfg, opts)
@@ -186,59 +250,23 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     truth = out / "truth.csv"
-    commands = _sim_commands(cfg, opts, path, out)
-    use_tui = (not fleet and not opts.headless and not opts.json_status and sys.stdout.isatty()
-               and sys.stderr.isatty())
-    hand = None
-    if use_tui and opts.px4 is None:  # the push keys: the built-in simulator's hand port
-        from groundstation.tui.simproc import free_udp_port
-
-        hand = f"127.0.0.1:{opts.hand_port or free_udp_port()}"
-        commands[0] += ["--hand", hand]
-    sims = []
-    mavlink_port = opts.mavlink_port
-    try:
-        for sim_cmd in commands:
-            sims.append(await asyncio.create_subprocess_exec(*sim_cmd, stdout=asyncio.subprocess.PIPE))
-            ready = (await asyncio.wait_for(sims[-1].stdout.readline(), PX4_READY_TIMEOUT_S if opts.px4 is not None
-                                            else 20.0)).decode().strip()
-            if not ready.startswith("sim-vehicle ready"):
-                raise ConfigError(f"simulated vehicle did not start{': ' + ready if ready else ''}")
-            print(ready, file=sys.stderr, flush=True)
-            if len(sims) == 1:
-                mavlink_port = _mavlink_port(ready, opts.mavlink_port)
-                measured = {k: v for k, v in weighed(ready).items() if not cfg.user_set(f"vehicle.{k}")}
-                if measured:  # as its user would weigh the vehicle: the ground station is told, not tuned
-                    cfg = cfg.replace("vehicle", **measured)
-                    print(f"the simulated vehicle weighs {cfg.vehicle.mass_kg:g} kg: told to the ground station "
-                          "as its user would (set [vehicle] mass_kg to fly it wrong)", file=sys.stderr, flush=True)
-        if opts.px4 is not None:
-            duration = opts.duration_s or PX4_HOVER_S + TAKEOFF_ALLOWANCE_S
-        else:
-            duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
-                                           + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S)
-        gs_cfg = cfg.replace("link", url=f"udpin:127.0.0.1:{mavlink_port}").with_fleet(opts.vehicles)
-        cfg = gs_cfg.replace("mocap", **_demo_mocap(opts)).replace("log", dir=str(out))
-        dopts = daemon.DaemonOptions(vehicle_url=None, link=opts.link,
-                                     duration_s=duration, json_status=opts.json_status, log_stem="flight")
-        if use_tui:  # the same ground station, with the operator's screen and keys
-            from groundstation.tui import app as tui
-
-            code = await tui.run(cfg, tui.TuiOptions(
-                vehicle_url=f"udpin:127.0.0.1:{mavlink_port}", link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
-                log_stem="flight", subtitle=f"demo, scenario {path.stem}" if path else "demo, PX4 SIH"))
-        else:
-            code = await daemon.run(cfg, dopts)
-    finally:
-        await asyncio.sleep(TRUTH_AFTER_LANDING_S)
-        for sim in sims:
-            if sim.returncode is None:
-                sim.send_signal(signal.SIGINT)
-        for sim in sims:
-            try:
-                await asyncio.wait_for(sim.wait(), SIM_STOP_TIMEOUT_S)
-            except asyncio.TimeoutError:
-                sim.kill()  # with --px4 its PX4 gets SIGTERM from the kernel (px4_sitl: PDEATHSIG)
+    if opts.px4 is not None:
+        duration = opts.duration_s or PX4_HOVER_S + TAKEOFF_ALLOWANCE_S
+    else:
+        duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
+                                       + TAKEOFF_ALLOWANCE_S + SETTLE_AFTER_SCENARIO_S)
+    gs_cfg = cfg.replace("link", url=f"udpin:127.0.0.1:{opts.mavlink_port}").with_fleet(opts.vehicles)
+    cfg = gs_cfg.replace("mocap", **_demo_mocap(opts)).replace("log", dir=str(out))
+    dopts = daemon.DaemonOptions(vehicle_url=None, link=opts.link,
+                                 duration_s=duration, json_status=opts.json_status, log_stem="flight")
+    in_tui = (opts.px4 is None and not fleet and not opts.headless and not opts.json_status
+              and sys.stdout.isatty() and sys.stderr.isatty())
+    if in_tui:  # the same ground station in its own process, the operator's screen attached to it
+        code = await _in_tui(cfg, dopts, opts, path, out)
+        if code is None:
+            return DemoResult(0, out, {})
+    else:
+        code, cfg = await _headless(cfg, dopts, _sim_commands(cfg, opts, path, out), opts.px4 is not None)
     if fleet:
         reports = [{"sysid": c.vehicle.sysid, **report.evaluate(out / f"flight-v{c.vehicle.sysid}.csv",
                                                                  out / f"truth_{k}.csv", path, c)}
