@@ -12,9 +12,8 @@ import asyncio
 import time
 from typing import Callable
 
-from groundstation.config import Config
+from groundstation.config import Config, ConfigError
 from groundstation.fleet import Fleet
-from groundstation.live_change import check_live_change
 from groundstation.runtime import Runtime
 from groundstation.tui import edit
 from groundstation.types import Mode
@@ -127,17 +126,22 @@ class FleetCommands:
 
     def edit(self, index: int, text: str) -> bool:
         """An edit line (`groundstation.tui.edit`) for one vehicle: parsed and validated against its
-        config in force, passed through `check_live_change`, then in force at once. ConfigError (one
-        line) if refused, and nothing changes; False if it changes nothing."""
-        new, changed = edit.parse(self.cfgs[index], text)
+        config in force, then judged by the near-hover analysis and the noise floor
+        (`ControlLoop.retune`, `groundstation.tuning`) and in force at once between two ticks.
+        ConfigError (one line: which block, which eigenvalue) if refused, and nothing changes;
+        False if it changes nothing."""
+        old = self.cfgs[index]
+        new, changed = edit.parse(old, text)
         if not changed:
             return False
-        check_live_change(new, changed)
         rt, now = self.runtimes[index], time.monotonic()
         self._log(f"edit {text.strip()}", rt)
-        if "admittance" in changed:
-            rt.loop.set_admittance_params(now, new.admittance)
-        if "switching" in changed:
-            rt.loop.set_switching_params(now, new.switching)
+        for section in sorted(changed):
+            was, now_is = getattr(old, section), getattr(new, section)
+            values = {f: getattr(now_is, f) for f in type(now_is).__dataclass_fields__
+                      if getattr(now_is, f) != getattr(was, f)}
+            ok, why = rt.loop.retune(now, section, values)
+            if not ok:
+                raise ConfigError(why)
         self.cfgs[index] = new
         return True

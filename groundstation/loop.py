@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation import frames, tuning
-from groundstation.config import AdmittanceConfig, Config, SwitchingConfig
+from groundstation.config import Config
 from groundstation.control import noise_floor, trajectory
 from groundstation.control.admittance import Admittance
 from groundstation.control.position import PositionController, Reference, attitude_rates
@@ -238,14 +238,6 @@ class ControlLoop:
             self.controller = PositionController(new.controller)
         self.events.append((now_s, f"tuning [{section}] {values} applied"))
         return True, ""
-
-    def set_admittance_params(self, now_s: float, cfg: AdmittanceConfig) -> None:
-        self.admittance.set_params(cfg)
-        self.events.append((now_s, f"admittance M={cfg.mass_kg} D={cfg.damping_ns_per_m} K={cfg.stiffness_n_per_m}"))
-
-    def set_switching_params(self, now_s: float, cfg: SwitchingConfig) -> None:
-        self.switching.set_params(cfg)
-        self.events.append((now_s, f"switching threshold={cfg.threshold_n} N dwell={cfg.dwell_s} s"))
 
     @property
     def hover_thrust(self) -> float:

@@ -391,7 +391,7 @@ class GroundStationApp(App):
         self.query_one(ParamEditor).open(text, f"v{f.sysid} {f.body}" if self.fleet else None)
 
     def on_param_editor_submitted(self, message: ParamEditor.Submitted) -> None:
-        """The daemon checks the line (the config's validation, `live_change.check_live_change`)
+        """The daemon checks the line (the config's validation, `ControlLoop.retune`: validation, then the near-hover analysis)
         and answers; the line stays open until it does."""
         fut = self.backend.edit(message.text, self._edit_index)
         asyncio.ensure_future(self._edit_answer(asyncio.wrap_future(fut)))

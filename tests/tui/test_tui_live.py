@@ -46,6 +46,14 @@ async def test_keys_take_off_a_push_shows_interaction_and_quit_lands_first(live_
         assert message == "[admittance] mass_kg = 0.0: must be > 0.0", message
         await pilot.pause(0.3)
         assert editor.is_open and app.latest.mass == (0.5, 0.5, 0.5)
+        # valid but unstable (no damping, no stiffness: a double integrator): refused with its reason
+        line.value = "D=0"
+        await key(pilot, "enter")
+        await wait_until(pilot, lambda: "admittance block" in str(app.query_one("#edit-msg", Static).render()), 2,
+                         "the near-hover verdict")
+        message = str(app.query_one("#edit-msg", Static).render())
+        assert message.startswith("refused: axis x, admittance block: unstable, eigenvalue"), message
+        assert app.latest.damping == (0.5, 0.5, 0.5)
         line.value = "M=0.8 D=1.0 dwell=0.25"  # a valid change takes effect at once, and is logged
         await key(pilot, "enter")
         await wait_until(pilot, lambda: app.latest.mass == (0.8, 0.8, 0.8) and app.latest.damping == (1.0, 1.0, 1.0)
@@ -97,7 +105,7 @@ async def test_keys_take_off_a_push_shows_interaction_and_quit_lands_first(live_
     rows = truth_rows(flight.truth_log)
     assert rows[-1]["armed"] == "0" and abs(float(rows[-1]["z_m"])) < 0.05
     events = (flight.dir / "flight.events.txt").read_text()
-    for text in ("operator: arm + take-off", "admittance M=", "switching threshold=", "interaction: |f|",
+    for text in ("operator: arm + take-off", "tuning [admittance]", "applied", "tuning [switching]", "interaction: |f|",
                  "hold (operator)", "operator: land", "touchdown", "disarmed"):
         assert text in events, text
     # each command the screen sent was acknowledged by the ground station, in the screen's log
