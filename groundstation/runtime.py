@@ -29,6 +29,9 @@ STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 wants > 2 Hz for 1 s before it accepts OFF
 MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_ACCEPTED = 511, 0
 TRIMMED_STREAMS = ((30, "ATTITUDE"), (31, "ATTITUDE_QUATERNION"), (32, "LOCAL_POSITION_NED"))  # MAVLink ids
 HIGHRES_IMU_ID = 105
+# without accelerometer fusion HIGHRES_IMU only goes to the log too: trimmed with the others (PX4's
+# onboard link streams it at 50 Hz, over half of all a vehicle sends, each frame ~60 µs to decode)
+TRIMMED_UNFUSED = ((HIGHRES_IMU_ID, "HIGHRES_IMU"),)
 
 
 class FlightError(RuntimeError):
@@ -91,7 +94,8 @@ class Runtime:
         self._event(f"vehicle sysid {self.cfg.vehicle.sysid} connected, mode {self.link.status.flight_mode}")
         await self._adopt_vehicle_params()
         if self.cfg.link.telemetry_hz > 0 and not hasattr(self.mocap, "bind_link"):
-            self._spawn(self._trim_telemetry(self.cfg.link.telemetry_hz))
+            self._spawn(self._trim_telemetry(self.cfg.link.telemetry_hz,
+                                             TRIMMED_STREAMS + (() if self.cfg.estimator.imu_fusion else TRIMMED_UNFUSED)))
         if self.cfg.estimator.imu_fusion:
             self._spawn(self._stream_imu(self.cfg.link.imu_hz))
         # what exists by now (modules, config, tables) lives as long as the process: out of the
@@ -299,14 +303,14 @@ class Runtime:
                 self._disarm_task = None
                 self._landed.set()
 
-    async def _trim_telemetry(self, rate_hz: float) -> None:
+    async def _trim_telemetry(self, rate_hz: float, streams) -> None:
         """The vehicle's attitude and position streams at `rate_hz`: an external mocap flies the
         vehicle, these only go to the log (`[link] telemetry_hz`)."""
         names = []
-        for msg_id, name in TRIMMED_STREAMS:
+        for msg_id, name in streams:
             if await self.link.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz) == MAV_RESULT_ACCEPTED:
                 names.append(name)
-        refused = [name for _, name in TRIMMED_STREAMS if name not in names]
+        refused = [name for _, name in streams if name not in names]
         self._event(f"telemetry {', '.join(names) or 'none'} at {rate_hz:g} Hz"
                     + (f" ({', '.join(refused)} refused by the vehicle)" if refused else ""))
 

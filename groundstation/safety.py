@@ -43,6 +43,10 @@ class PoseGate:
             self.rejected[reason] += 1
         return reason
 
+    def would_reject(self, pose: Pose) -> bool:
+        """check(pose) would reject it (nothing counted, nothing remembered)."""
+        return self._reason(pose) is not None
+
     def _reason(self, pose: Pose) -> str | None:
         # plain floats: this runs on every pose, and numpy on a 3- or 4-vector costs microseconds a call
         (px, py, pz), (qw, qx, qy, qz) = _floats(pose.position_ned_m), _floats(pose.q_frd_to_ned)

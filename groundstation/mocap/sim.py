@@ -27,6 +27,12 @@ TIMESPEC = struct.Struct("@qq")  # struct timespec of SO_TIMESTAMPNS: seconds, n
 ANCILLARY_BYTES = socket.CMSG_SPACE(TIMESPEC.size)
 MAX_DATAGRAMS_PER_WAKEUP = 256  # a fleet's frame is one datagram per body
 RCVBUF_BYTES = 1 << 20
+# The capture times come on the UNIX clock and are mapped onto the monotonic one by their offset.
+# Read anew for every datagram, that offset jitters by a few hundred ns, and so would every interval
+# between two poses: held while it stays within this, the intervals are the sender's exactly (the
+# estimator then finds what it computed for an interval in its cache). NTP slews the UNIX clock by
+# at most 0.5 ms/s, so the offset is renewed within ~0.1 s of any slew, at once after a step.
+CLOCK_OFFSET_HOLD_S = 50e-6
 
 
 def parse(datagram: bytes) -> tuple[str, int, float, bool, np.ndarray, np.ndarray]:
@@ -63,12 +69,19 @@ class SimMocap:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._last_seq: dict[str, int] = {}
         self._consumer: Callable[[Pose], None] | None = None
+        self._frame_consumer: Callable[[list[Pose]], None] | None = None
+        self._offset_s: float | None = None  # monotonic − UNIX time, held (CLOCK_OFFSET_HOLD_S)
 
     def set_consumer(self, consumer: Callable[[Pose], None] | None) -> None:
         """Hand the poses to `consumer` from the socket callback, once the wake-up's datagrams are
         read (the same newest-wins poses the async iterator gives), instead of through the iterator:
         no queue hop and task switch per pose (~10 µs and a little latency); None: back to the iterator."""
         self._consumer = consumer
+
+    def set_frame_consumer(self, consumer: Callable[[list[Pose]], None] | None) -> None:
+        """With a consumer: `consumer(poses)` first sees all the poses of one wake-up (a fleet's frame:
+        every body's datagram arrives at once), before they go to the consumer one by one."""
+        self._frame_consumer = consumer
 
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -93,9 +106,13 @@ class SimMocap:
 
     def _on_readable(self) -> None:
         self._read_datagrams()
-        while self._consumer is not None:  # re-read: a consumer that fails detaches itself
-            pose = self._queue.take()
-            if pose is None:
+        if self._consumer is None:
+            return
+        poses = self._queue.take_all()
+        if self._frame_consumer is not None and len(poses) > 1:
+            self._frame_consumer(poses)
+        for pose in poses:
+            if self._consumer is None:  # re-read: a consumer that fails detaches itself
                 break
             self._consumer(pose)
 
@@ -109,15 +126,19 @@ class SimMocap:
                 self.stats.bad_packets += 1
                 return
             mono, unix = time.monotonic(), time.time()
-            arrival = mono
+            offset = self._offset_s
+            if offset is None or abs(mono - unix - offset) > CLOCK_OFFSET_HOLD_S:
+                offset = self._offset_s = mono - unix
+            arrival_unix = unix
             for level, kind, value in ancdata:
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= TIMESPEC.size:
                     sec, nsec = TIMESPEC.unpack_from(value)
-                    arrival = mono - max(unix - (sec + 1e-9 * nsec), 0.0)
-            self.datagram_received(data, arrival, unix - (mono - arrival))
+                    arrival_unix = min(sec + 1e-9 * nsec, unix)
+            self.datagram_received(data, arrival_unix + offset, arrival_unix)
 
     def datagram_received(self, data: bytes, arrival_s: float, arrival_unix_s: float) -> None:
-        """One datagram that arrived at `arrival_s` (monotonic) = `arrival_unix_s` (UNIX time)."""
+        """One datagram that arrived at `arrival_s` (monotonic) = `arrival_unix_s` (UNIX time); its
+        capture time is mapped with the same offset (`arrival_s − arrival_unix_s`)."""
         try:
             name, seq, t_unix, valid, pos, q = parse(data)
         except (ValueError, UnicodeDecodeError, struct.error):
@@ -135,7 +156,7 @@ class SimMocap:
         self._last_seq[name] = seq
         latency = arrival_unix_s - t_unix
         self.stats.record(arrival_s, latency)
-        self._queue.put(Pose(arrival_s - latency, pos, q, name, arrival_s))
+        self._queue.put(Pose(t_unix + (arrival_s - arrival_unix_s), pos, q, name, arrival_s))
 
     def __aiter__(self):
         return self
