@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import sys
 from pathlib import Path
 
@@ -39,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--vehicles", type=int, metavar="N",
                    help="fly N vehicles numbered k = 1..N: sysid k, mocap body quad<k>, [link] url port + k - 1 "
                         "(or list them in the config's [[vehicles]])")
+    d.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="share a fleet's vehicles out over N ground-station processes, each with its own vehicles' "
+                        "links (default: one per core); 1 = all in this process")
 
     m = sub.add_parser("demo", help="fly the built-in simulated vehicle on a scenario")
     _common(m)
@@ -141,8 +145,11 @@ def main(argv: list[str] | None = None) -> int:
 
             if args.vehicles is not None:
                 cfg = cfg.with_fleet(args.vehicles)
+            if args.workers < 1:
+                raise config.ConfigError(f"--workers {args.workers}: expected 1 or more")
             opts = daemon.DaemonOptions(vehicle_url=args.vehicle, link=args.link, mocap=args.mocap, takeoff=not args.no_takeoff,
-                                        duration_s=args.duration, json_status=args.json, control_path=args.control)
+                                        duration_s=args.duration, json_status=args.json, control_path=args.control,
+                                        workers=args.workers)
             return asyncio.run(daemon.run(cfg, opts))
         if args.command == "reproduce":
             from groundstation import reproduce

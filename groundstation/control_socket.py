@@ -99,7 +99,7 @@ class ControlServer:
         self.clients: set[_Client] = set()
         self.controller: _Client | None = None
         self._recent: deque[bytes] = deque(maxlen=RECENT_EVENTS)
-        n = len(fleet.runtimes)
+        n = self.vehicle_count()
         self._history: list[deque[list]] = [deque() for _ in range(n)]
         self._sp_windows: list[deque[tuple[float, int]]] = [deque() for _ in range(n)]
         self._kills: deque[tuple[str, Any]] = deque(maxlen=32)  # (token, id) of kills acted on
@@ -122,8 +122,7 @@ class ControlServer:
             os.umask(old)
         self._kill_sock.setblocking(False)
         loop.add_reader(self._kill_sock.fileno(), self._on_kill_datagrams)
-        for i, rt in enumerate(self.fleet.runtimes):
-            self._tap_link(rt, self._prefix(i))
+        self._tap_links()
         self._tasks = [asyncio.create_task(self._publish()), asyncio.create_task(self._watch_controller())]
 
     async def close(self, why: str) -> None:
@@ -156,11 +155,27 @@ class ControlServer:
         """A warning for the screens only (a refused command, ...): not a flight event."""
         self._broadcast_event(time.monotonic(), text, WARN)
 
+    # ---- what the screens see of the fleet: its runtimes here (workers.py: other processes') ---
+    def vehicle_count(self) -> int:
+        return len(self.fleet.runtimes)
+
+    def vehicles(self) -> list[dict]:
+        """The hello's list: each vehicle's sysid, body and flight log, in fleet order."""
+        return [{"sysid": rt.cfg.vehicle.sysid, "body": rt.cfg.mocap.body_name,
+                 "log": str(rt.log.path) if rt.log is not None else None} for rt in self.fleet.runtimes]
+
+    def frames(self, now: float) -> list[Frame]:
+        return [frame_from_runtime(rt, now, self._setpoint_rate(i, rt, now)) for i, rt in enumerate(self.fleet.runtimes)]
+
     def _flight_event(self, text: str) -> None:
         """Into every vehicle's loop events: the flight logs, and so every screen."""
         now = time.monotonic()
         for rt in self.fleet.runtimes:
             rt.loop.events.append((now, text))
+
+    def _tap_links(self) -> None:
+        for i, rt in enumerate(self.fleet.runtimes):
+            self._tap_link(rt, self._prefix(i))
 
     def _broadcast_event(self, t: float, text: str, kind: str) -> None:
         line = encode({"type": "event", "t": t, "text": text, "kind": kind})
@@ -169,7 +184,7 @@ class ControlServer:
             client.send(line)
 
     def _prefix(self, index: int) -> str:
-        return f"v{self.fleet.runtimes[index].cfg.vehicle.sysid}: " if len(self.fleet.runtimes) > 1 else ""
+        return f"v{self.fleet.runtimes[index].cfg.vehicle.sysid}: " if self.vehicle_count() > 1 else ""
 
     def _tap_link(self, rt: Any, prefix: str) -> None:
         """The vehicle's COMMAND_ACKs and STATUSTEXTs as events (after any observer already there)."""
@@ -213,8 +228,7 @@ class ControlServer:
 
     def _status_line(self, now: float) -> bytes:
         frames = []
-        for i, rt in enumerate(self.fleet.runtimes):
-            f = frame_from_runtime(rt, now, self._setpoint_rate(i, rt, now))
+        for i, f in enumerate(self.frames(now)):
             history = self._history[i]
             history.append([f.t, *f.f_hat, f.f_hat_norm, f.interacting])
             while history[0][0] < now - HISTORY_S:
@@ -241,12 +255,10 @@ class ControlServer:
             else:
                 refused = f"refused: the controls are held by {self.controller.who}; attached as a viewer"
         client.role = client.role or "view"
-        runtimes = self.fleet.runtimes
         client.send(encode({
             "type": "hello", "protocol": PROTOCOL, "role": client.role, "refused": refused,
             "t": time.monotonic(), "t0": self.t0, "pid": os.getpid(), "status_hz": PUBLISH_HZ,
-            "vehicles": [{"sysid": rt.cfg.vehicle.sysid, "body": rt.cfg.mocap.body_name,
-                          "log": str(rt.log.path) if rt.log is not None else None} for rt in runtimes],
+            "vehicles": self.vehicles(),
             "kill_socket": str(self.kill_path), "kill_token": client.token, **self._about,
         }))
         client.send(encode({"type": "history", "samples": [list(h) for h in self._history]}))
@@ -321,23 +333,24 @@ class ControlServer:
             self._spawn(getattr(self.commands, cmd)(), done)
         elif cmd in VEHICLE_COMMANDS:
             index = msg.get("vehicle", 0)
-            if not isinstance(index, int) or not 0 <= index < len(self.fleet.runtimes):
-                ack(False, f"no vehicle {index!r} (0..{len(self.fleet.runtimes) - 1})")
+            if not isinstance(index, int) or not 0 <= index < self.vehicle_count():
+                ack(False, f"no vehicle {index!r} (0..{self.vehicle_count() - 1})")
                 return
             try:
                 if cmd == "hold":
-                    self.commands.hold(index)
-                    changed = True
+                    changed = self.commands.hold(index)
                 elif cmd == "admittance":
-                    self.commands.set_admittance_enabled(index, bool(msg.get("enabled")))
-                    changed = True
+                    changed = self.commands.set_admittance_enabled(index, bool(msg.get("enabled")))
                 else:
                     changed = self.commands.edit(index, str(msg.get("text", "")))
             except ConfigError as exc:
                 ack(False, str(exc))
                 return
+            if asyncio.iscoroutine(changed):  # another process's vehicle (workers.py): its answer decides
+                self._spawn_vehicle_command(changed, ack, done)
+                return
             ack(True)
-            done(True, None if changed else "no change")
+            done(True, None if changed is None or changed else "no change")  # hold, admittance: None
         elif cmd == "shutdown":
             client.detached = True  # it leaves next, and nothing is left flying for it
             ack(True)
@@ -376,6 +389,20 @@ class ControlServer:
                 self.warn("kill socket: a datagram from no controller, ignored")
                 continue
             self._kill(c, cid, via="datagram")
+
+    def _spawn_vehicle_command(self, coro, ack, done) -> None:
+        async def run() -> None:
+            try:
+                ok, text = await coro
+            except Exception as exc:  # noqa: BLE001 - reported to the client, never fatal
+                ok, text = False, f"{type(exc).__name__}: {exc}"
+            ack(ok, None if ok else text)
+            if ok:
+                done(True, text)
+
+        task = asyncio.ensure_future(run())
+        self._tasks.append(task)
+        task.add_done_callback(lambda t: self._tasks.remove(t) if t in self._tasks else None)
 
     def _spawn(self, coro, done: Callable[[bool, str | None], None]) -> None:
         async def run() -> None:

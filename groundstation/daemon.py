@@ -44,6 +44,9 @@ class DaemonOptions:
     stop_on_quit: bool = False  # a screen that quits ends the daemon (after landing)
     hand_address: str | None = None  # a simulated vehicle's hand port (the push keys)
     subtitle: str = ""
+    workers: int = 1  # ground-station processes the fleet's vehicles are shared out over (workers.py)
+    worker_of: int = 0  # > 0: this process is a worker of a fleet of that many vehicles (workers.py)
+    mocap_relayed: bool = False  # a worker's sim stream comes from its parent (workers.MocapRelay)
 
 
 async def run(cfg: Config, opts: DaemonOptions) -> int:
@@ -56,6 +59,10 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
         err.line(f"[{time.strftime('%H:%M:%S')}] {text}")
 
     try:
+        if opts.workers > 1 and len(cfg.vehicles) > 1:
+            from groundstation import workers
+
+            return await workers.supervise(cfg, opts, out, err)
         return await _fly(cfg, opts, out, _print_event)
     finally:
         if out.dropped or err.dropped:
@@ -73,7 +80,8 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         if server is not None:
             server.event(t, text)
 
-    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, stem, on_event)
+    fleet = build(cfg, opts.link, opts.vehicle_url, opts.mocap, stem, on_event,
+                  part_of_fleet=opts.worker_of > 0, relayed_mocap=opts.worker_of > 0 and opts.mocap_relayed)
     stop = asyncio.Event()
     ending = ["it ended"]  # why, for the screens' last line
 

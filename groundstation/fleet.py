@@ -29,23 +29,27 @@ EventSink = Callable[[float, str], None]
 
 
 def build(cfg: Config, link_kind: str = "mavlink", vehicle_url: str | None = None, mocap: str | None = None,
-          log_stem: str | None = None, on_event: EventSink | None = None, log: bool = True) -> "Fleet":
-    """The runtimes of every vehicle the config lists (one without [[vehicles]]), not started."""
+          log_stem: str | None = None, on_event: EventSink | None = None, log: bool = True,
+          part_of_fleet: bool = False, relayed_mocap: bool = False) -> "Fleet":
+    """The runtimes of every vehicle the config lists (one without [[vehicles]]), not started.
+    `part_of_fleet`: these are some of a larger fleet's vehicles (a worker's, workers.py): named
+    as in a fleet (events v<sysid>:, logs STEM-v<sysid>) however few."""
     single_threaded_blas()
     cfgs = cfg.fleet()
+    several = part_of_fleet or len(cfgs) > 1
     if vehicle_url is not None and len(cfgs) > 1:
         raise ConfigError(f"--vehicle {vehicle_url!r} names one vehicle's link; a fleet's links come from [[vehicles]] url")
     links = open_fleet_links(cfgs, link_kind, vehicle_url)  # signs with [link] signing_key_file, if set
-    adapters = open_fleet_adapters(cfgs, mocap)
+    adapters = open_fleet_adapters(cfgs, mocap, relayed_mocap)
     stem = log_stem or FlightLog.default_stem()
     runtimes = []
     for c, link, adapter in zip(cfgs, links, adapters):
         sink = on_event
-        if on_event is not None and len(cfgs) > 1:
+        if on_event is not None and several:
             sink = (lambda sysid: lambda t, text: on_event(t, f"v{sysid}: {text}"))(c.vehicle.sysid)
         flight_log = None
         if log:
-            flight_log = FlightLog(c.log.dir, stem if len(cfgs) == 1 else f"{stem}-v{c.vehicle.sysid}")
+            flight_log = FlightLog(c.log.dir, f"{stem}-v{c.vehicle.sysid}" if several else stem)
         if flight_log is not None and hasattr(link, "on_frame"):
             link.on_frame = flight_log.mavlink  # the raw MAVLink stream, both directions, into the flight's .tlog
         runtimes.append(Runtime(c, link, adapter, flight_log, sink))

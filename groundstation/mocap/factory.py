@@ -8,16 +8,17 @@ from groundstation.mocap.base import MocapAdapter
 DEMO_MOCAP_KINDS = ("sim", "qualisys", "natnet", "vehicle")  # pose streams the simulated vehicle can serve
 
 
-def open_fleet_adapters(cfgs: list[Config], spec: str | None = None) -> list[MocapAdapter]:
+def open_fleet_adapters(cfgs: list[Config], spec: str | None = None, relayed: bool = False) -> list[MocapAdapter]:
     """One pose source per vehicle of a fleet: views of one shared stream demultiplexed by body
-    name, or (`vehicle` kind) each vehicle's own telemetry."""
+    name, or (`vehicle` kind) each vehicle's own telemetry. `relayed`: a worker's sim stream, from
+    its parent (workers.py)."""
     if len(cfgs) == 1:
-        return [open_adapter(cfgs[0], spec)]
+        return [open_adapter(cfgs[0], spec, relayed=relayed)]
     if _kind(cfgs[0], spec)[0] == "vehicle":
         return [open_adapter(c, spec) for c in cfgs]
     from groundstation.mocap.demux import MocapDemux
 
-    demux = MocapDemux(open_adapter(cfgs[0], spec, tuple(c.mocap.body_name for c in cfgs)))
+    demux = MocapDemux(open_adapter(cfgs[0], spec, tuple(c.mocap.body_name for c in cfgs), relayed))
     return [demux.view(c.mocap.body_name) for c in cfgs]
 
 
@@ -27,7 +28,8 @@ def _kind(cfg: Config, spec: str | None) -> tuple[str, str]:
     return kind, address or (cfg.mocap.address if kind == cfg.mocap.kind else "")
 
 
-def open_adapter(cfg: Config, spec: str | None = None, bodies: tuple[str, ...] | None = None) -> MocapAdapter:
+def open_adapter(cfg: Config, spec: str | None = None, bodies: tuple[str, ...] | None = None,
+                 relayed: bool = False) -> MocapAdapter:
     """The adapter `spec` (or [mocap] kind) names, following `bodies` (default: [mocap] body_name)."""
     kind, address = _kind(cfg, spec)
     m = cfg.mocap
@@ -41,7 +43,7 @@ def open_adapter(cfg: Config, spec: str | None = None, bodies: tuple[str, ...] |
     if kind == "sim":
         from groundstation.mocap.sim import SimMocap
 
-        return SimMocap(address, bodies)
+        return SimMocap(address, bodies, relayed)
     if kind == "qualisys":
         from groundstation.mocap.qualisys import QualisysMocap
 

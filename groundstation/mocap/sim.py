@@ -33,6 +33,10 @@ RCVBUF_BYTES = 1 << 20
 # estimator then finds what it computed for an interval in its cache). NTP slews the UNIX clock by
 # at most 0.5 ms/s, so the offset is renewed within ~0.1 s of any slew, at once after a step.
 CLOCK_OFFSET_HOLD_S = 50e-6
+# A datagram a parent daemon relayed to its worker (workers.MocapRelay) ends with when the parent's
+# socket received it, so that the tick latency still starts at the first socket.
+RELAY_TRAILER = struct.Struct("<4sd")
+RELAY_MAGIC = b"GSRL"
 
 
 def parse(datagram: bytes) -> tuple[str, int, float, bool, np.ndarray, np.ndarray]:
@@ -59,8 +63,9 @@ class SimMocap:
 
     forwards_as_vision = True
 
-    def __init__(self, address: str, bodies: str | Sequence[str]):
+    def __init__(self, address: str, bodies: str | Sequence[str], relayed: bool = False):
         self.bind = split_address(address, "0.0.0.0")
+        self.relayed = relayed  # datagrams carry the parent's arrival time (RELAY_TRAILER)
         self.body_names = body_names(bodies)
         self._wanted = frozenset(self.body_names)
         self.stats = MocapStats()
@@ -134,6 +139,10 @@ class SimMocap:
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= TIMESPEC.size:
                     sec, nsec = TIMESPEC.unpack_from(value)
                     arrival_unix = min(sec + 1e-9 * nsec, unix)
+            if self.relayed and len(data) >= RELAY_TRAILER.size:
+                magic, first_arrival = RELAY_TRAILER.unpack_from(data, len(data) - RELAY_TRAILER.size)
+                if magic == RELAY_MAGIC:
+                    data, arrival_unix = data[:-RELAY_TRAILER.size], min(first_arrival, arrival_unix)
             self.datagram_received(data, arrival_unix + offset, arrival_unix)
 
     def datagram_received(self, data: bytes, arrival_s: float, arrival_unix_s: float) -> None:

@@ -1,0 +1,124 @@
+"""A fleet shared out over worker processes (`groundstation daemon --workers N`): real processes,
+UDP, the simulated fleet. One view of the whole fleet (status lines, the control socket), commands
+reaching the worker that flies the vehicle, and a worker killed in flight."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from groundstation import flightlog
+from groundstation.tui.backend import DaemonClient
+from procs import REPO, WEIGHED, Procs, free_udp_ports, read_truth, wait_status
+
+N = 4
+
+
+@pytest.fixture
+def procs(tmp_path):
+    p = Procs(tmp_path)
+    yield p
+    p.close()
+
+
+def _fly(procs, tmp_path, *extra):
+    base = free_udp_ports(N + 1)
+    procs.mocap_port = base + N
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{base}",
+         "--mocap", f"127.0.0.1:{procs.mocap_port}", "--truth-log", str(procs.truth), "--count", str(N)],
+        stdout=subprocess.PIPE, text=True, cwd=REPO)
+    procs.children.append(sim)
+    assert sim.stdout.readline().startswith("sim-vehicle ready")
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--workers", "2", "--json",
+         "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{procs.mocap_port}",
+         "--set", f"log.dir='{tmp_path}'", "--control", str(tmp_path / "gs.sock"), *WEIGHED, *extra],
+        stdout=subprocess.PIPE, stderr=open(tmp_path / "daemon.err", "w"), text=True, cwd=REPO)
+    procs.children.append(daemon)
+    seen: dict[int, dict] = {}
+
+    def all_hovering(status: dict) -> bool:
+        seen[status["sysid"]] = status
+        return len(seen) == N and all(s["mode"] == "position" for s in seen.values())
+
+    wait_status(daemon, all_hovering, 60.0)
+    return daemon, seen
+
+
+def _worker_pids(tmp_path) -> dict[int, int]:
+    text = (tmp_path / "daemon.err").read_text()
+    return {int(k): int(pid) for k, pid in re.findall(r"worker (\d) \(pid (\d+)", text)}
+
+
+def test_two_workers_fly_the_fleet_as_one_daemon(procs, tmp_path):
+    daemon, seen = _fly(procs, tmp_path)
+    assert sorted(seen) == [1, 2, 3, 4]  # every vehicle's status line comes out of the one daemon
+    pids = _worker_pids(tmp_path)
+    assert sorted(pids) == [1, 2] and len({daemon.pid, *pids.values()}) == 3
+    # each worker is a daemon of its own: its own vehicles' links and flight logs
+    for pid in pids.values():
+        assert os.path.exists(f"/proc/{pid}")
+    client = DaemonClient(tmp_path / "gs.sock", role="control")
+    client.connect(10.0)
+    try:
+        assert [v.sysid for v in client.vehicles] == [1, 2, 3, 4]
+        deadline = time.monotonic() + 5.0
+        while (client.latest is None or len(client.latest) != N) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert [f.sysid for f in client.latest] == [1, 2, 3, 4]
+        assert all(f.mode == "position" and f.connected for f in client.latest)
+        # a vehicle command goes to the worker that flies it: vehicle index 3 is worker 2's second
+        reply = client.set_admittance_enabled(False, 3).result(10.0)
+        assert reply.ok, reply
+        deadline = time.monotonic() + 5.0
+        while client.latest[3].admittance_enabled and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not client.latest[3].admittance_enabled and all(f.admittance_enabled for f in client.latest[:3])
+        # an edit the worker refuses comes back refused, with its reason
+        refused = client.edit("threshold_n=-1", 0).result(10.0)
+        assert not refused.ok and refused.text
+    finally:
+        client.close()
+    daemon.send_signal(signal.SIGINT)  # every worker lands its vehicles
+    daemon.communicate(timeout=60)
+    assert daemon.returncode == 0
+    for k in range(1, N + 1):
+        log = flightlog.read(next(tmp_path.glob(f"flight-*-v{k}.csv")))
+        assert log["mode"][-1] == "landed"
+
+
+def test_a_killed_worker_leaves_its_vehicles_to_their_failsafe_and_the_others_fly_on(procs, tmp_path):
+    daemon, _ = _fly(procs, tmp_path)
+    pids = _worker_pids(tmp_path)
+    killed_at = time.monotonic()
+    os.kill(pids[2], signal.SIGKILL)  # worker 2 flies vehicles 3 and 4
+    # vehicles 1 and 2 go on holding, their worker ticking, for 8 s after the kill
+    flying: dict[int, list[str]] = {1: [], 2: []}
+    while time.monotonic() < killed_at + 8.0:
+        status = wait_status(daemon, lambda s: True, 5.0)
+        if status["sysid"] in flying:
+            flying[status["sysid"]].append(status["mode"])
+    assert all(modes and set(modes) == {"position"} for modes in flying.values()), flying
+    err = (tmp_path / "daemon.err").read_text()
+    died = [line for line in err.splitlines() if "died" in line]
+    assert len(died) == 1 and f"worker 2 (pid {pids[2]}, vehicles v3-v4) died (killed by SIGKILL)" in died[0]
+    assert "offboard-loss failsafe" in died[0]
+    daemon.send_signal(signal.SIGINT)
+    daemon.communicate(timeout=60)
+    assert daemon.returncode == 1  # a worker died
+    procs.close()  # the simulator writes its truth logs out
+    for k in (3, 4):  # landed by the vehicle's own offboard-loss failsafe (COM_OBL_RC_ACT = AUTO.LAND)
+        truth = read_truth(tmp_path / f"truth_{k}.csv")
+        assert truth["z_m"].min() < -0.8 and truth["z_m"][-1] > -0.05 and truth["armed"][-1] == 0
+    for k in (1, 2):  # flew on until the operator landed them
+        log = flightlog.read(next(tmp_path.glob(f"flight-*-v{k}.csv")))
+        t = np.array(log["t_s"])
+        assert t[-1] > killed_at + 8.0 and log["mode"][-1] == "landed"
