@@ -1,12 +1,14 @@
 """One measured flight: N simulated vehicles flown by one real `groundstation daemon` over UDP.
 
 The simulators run as their own processes (`sim-vehicle --count`, up to 16 vehicles each); the
-ground station is the real daemon, as a user starts it, with `--vehicles N`. Once every vehicle
-hovers, a window of `window_s` is measured:
+ground station is the real daemon, as a user starts it, with `--vehicles N` (and its default
+`--workers`, one per core: a fleet is shared out over that many worker processes). Once every
+vehicle hovers, a window of `window_s` is measured:
 - tick latency per tick, from the flight logs' `tick_latency_ms` (the mocap datagram's kernel
   receive time to its SET_ATTITUDE_TARGET leaving the socket, timed inside the daemon);
 - control rate per vehicle: setpoints per second (flight-log rows in the window);
-- CPU share of the daemon process (and of the simulators) from /proc/PID/stat over the window.
+- CPU share of the daemon, its workers included (and of the simulators), from /proc/PID/stat over
+  the window, and that CPU time per vehicle-tick (all of it: ticks, telemetry, status, the relay).
 A fleet the ground station cannot fly (every vehicle must reach hover first) is a row with
 `failed` saying why (its own failsafe's words, e.g. mocap poses too old to fuse), not an error.
 """
@@ -43,6 +45,30 @@ def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process so far, s."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def tree_pids(pid: int) -> list[int]:
+    """A process and its descendants (the daemon and its workers)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                todo += [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                pass
+    return out
+
+
+def tree_cpu_seconds(pids: list[int]) -> float:
+    total = 0.0
+    for p in pids:
+        try:
+            total += cpu_seconds(p)
+        except OSError:  # gone
+            pass
+    return total
 
 
 def start_sims(n: int, mav_port: int, mocap_port: int, rate_hz: float, out: Path) -> list[subprocess.Popen]:
@@ -91,17 +117,21 @@ def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
             wait_hovering(daemon, n, out)
         except FleetFailed as exc:
             return {"vehicles": n, "mocap_rate_hz": mocap_rate_hz, "failed": str(exc)}
-        t0, cpu0 = time.monotonic(), cpu_seconds(daemon.pid)
+        pids = tree_pids(daemon.pid)
+        t0, cpu0 = time.monotonic(), tree_cpu_seconds(pids)
         sim_cpu0 = [cpu_seconds(p.pid) for p in sims]
         while time.monotonic() < t0 + window_s:
             readline(daemon, 0.5)  # keep its stdout drained
-        t1, cpu1 = time.monotonic(), cpu_seconds(daemon.pid)
+        t1, cpu1 = time.monotonic(), tree_cpu_seconds(pids)
         sim_cpu = sum(cpu_seconds(p.pid) - c for p, c in zip(sims, sim_cpu0)) / (t1 - t0)
         daemon.send_signal(signal.SIGUSR2)  # the measurement is over: stop the motors where they are
         time.sleep(0.5)
         daemon.send_signal(signal.SIGINT)
         daemon.communicate(timeout=30)
-        return _figures(out, n, mocap_rate_hz, t0, t1, (cpu1 - cpu0) / (t1 - t0), sim_cpu, len(sims))
+        row = _figures(out, n, mocap_rate_hz, t0, t1, (cpu1 - cpu0) / (t1 - t0), sim_cpu, len(sims))
+        row["workers"] = len(pids) - 1
+        row["cpu_ms_per_vehicle_tick"] = round(1e3 * (cpu1 - cpu0) / max(row["ticks"], 1), 4)
+        return row
     finally:
         stop([daemon] if daemon else [], sims)
         shutil.rmtree(out, ignore_errors=True)
@@ -136,10 +166,12 @@ def wait_hovering(daemon: subprocess.Popen, n: int, out: Path) -> None:
 
 
 def _why(out: Path, default: str) -> str:
-    """The daemon's first failsafe or error line, without its time stamp."""
-    for line in (out / "daemon.err").read_text().splitlines():
-        if "failsafe" in line or "error" in line:
-            return line.split("] ", 1)[-1]
+    """The daemon's first failsafe line (else its first error), without its time stamp."""
+    lines = (out / "daemon.err").read_text().splitlines()
+    for key in ("failsafe", "error:", "died"):
+        for line in lines:
+            if key in line:
+                return line.split("] ", 1)[-1]
     return default
 
 

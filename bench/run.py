@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+TARGET_P99_MS = 0.5  # one vehicle at 200 Hz
+TARGET_CPU_MS = 0.25  # per vehicle-tick, one vehicle at 200 Hz
 FULL = {"ukf_steps": 2000, "window_s": 10.0, "fleet_sizes": (1, 4, 16, 32, 64), "tui_cycles": 2}
 QUICK = {"ukf_steps": 2000, "window_s": 4.0, "fleet_sizes": (1, 4, 16, 32), "tui_cycles": 1}
 
@@ -58,6 +60,7 @@ def run(quick: bool, say=print) -> dict:
         "ukf": est, "ukf_speedup": est["ukf_speedup"],
         "tick_latency": latency,
         "tick_p50_ms_200hz": by_rate[200.0].get("tick_p50_ms"), "tick_p99_ms_200hz": by_rate[200.0].get("tick_p99_ms"),
+        "cpu_ms_per_vehicle_tick": by_rate[200.0].get("cpu_ms_per_vehicle_tick"),
         "scale": fleets, "max_vehicles_100hz": scale.max_vehicles(fleets),
         "tui_attached": attached, "tui_p99_ratio": tui_attached.p99_ratio(attached),
     }
@@ -76,10 +79,14 @@ def targets(result: dict) -> list[str]:
     return [
         f"- estimator step ≥ 10× faster than stock filterpy at ≤ 1e-9 relative difference: "
         f"{verdict(result['ukf_speedup'] >= 10 and worst <= 1e-9)} ({result['ukf_speedup']:.0f}×, {worst:.1e})",
-        f"- p99 tick latency ≤ 1 ms for one vehicle at 200 Hz mocap: "
-        + (f"{verdict(p99 <= 1.0)} ({p99:.3f} ms)" if (p99 := result["tick_p99_ms_200hz"]) is not None
+        f"- p99 tick latency ≤ {TARGET_P99_MS:g} ms for one vehicle at 200 Hz mocap: "
+        + (f"{verdict(p99 <= TARGET_P99_MS)} ({p99:.3f} ms)" if (p99 := result["tick_p99_ms_200hz"]) is not None
            else "NOT met (the flight did not reach hover)"),
-        f"- ≥ 32 vehicles at 100 Hz each from one ground-station process: {verdict(result['max_vehicles_100hz'] >= 32)} "
+        f"- CPU per vehicle-tick ≤ {TARGET_CPU_MS:g} ms for one vehicle at 200 Hz (the daemon's CPU time over its ticks): "
+        + (f"{verdict(cpu <= TARGET_CPU_MS)} ({cpu:.3f} ms)" if (cpu := result.get("cpu_ms_per_vehicle_tick")) is not None
+           else "NOT met (the flight did not reach hover)"),
+        f"- ≥ 32 vehicles at 100 Hz each from one daemon on this machine, simulators included: "
+        f"{verdict(result['max_vehicles_100hz'] >= 32)} "
         f"(largest N measured holding 100 Hz with p99 < 5 ms: {result['max_vehicles_100hz']})",
         f"- p99 tick latency with the TUI attached and repainting within {tui_attached.TARGET_P99_RATIO:g}× of "
         f"headless, side by side in one flight: "
@@ -101,7 +108,7 @@ def markdown(result: dict, command: str) -> str:
         "## Estimator step (predict + update)", "", "```", ukf.table(result["ukf"]), "```", "",
         "## Tick latency: mocap datagram on the socket → SET_ATTITUDE_TARGET sent, inside the daemon", "",
         "```", tick_latency.table(result["tick_latency"]), "```", "",
-        "## Scale: N vehicles at 100 Hz mocap from one ground-station process", "",
+        "## Scale: N vehicles at 100 Hz mocap from one daemon (its workers: one process per core)", "",
         "```", scale.table(result["scale"]), "```", "",
         "## Tick latency with the operator's screen attached (`groundstation tui --attach`), beside headless", "",
         "```", tui_attached.table(result["tui_attached"]), "```", "",

@@ -1,4 +1,5 @@
-"""N vehicles at 100 Hz mocap from one ground-station process: rate, p99 latency and CPU per N.
+"""N vehicles at 100 Hz mocap from one ground-station daemon (its default --workers, one process per
+core, for a fleet): rate, p99 latency and CPU per N.
 
 Run: python -m bench.scale [--window S] [--vehicles 1,4,16,32,64]
 """
@@ -30,14 +31,17 @@ def max_vehicles(rows: list[dict]) -> int:
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["  N | rate Hz min / mean | p50 ms | p99 ms | max ms | daemon CPU % | sim CPU % (procs) | holds",
-             "----|--------------------|--------|--------|--------|--------------|-------------------|------"]
+    lines = ["  N | workers | rate Hz min / mean | p50 ms | p99 ms | max ms | daemon CPU % | CPU ms/vehicle-tick "
+             "| sim CPU % (procs) | holds",
+             "----|---------|--------------------|--------|--------|--------|--------------|---------------------"
+             "|-------------------|------"]
     for r in rows:
         if r.get("failed"):
             lines.append(f" {r['vehicles']:2d} | did not reach hover: {r['failed']}")
             continue
-        lines.append(f" {r['vehicles']:2d} | {r['rate_hz_min']:7.1f} / {r['rate_hz_mean']:6.1f}   | {r['tick_p50_ms']:6.3f} "
-                     f"| {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:12.1f} "
+        lines.append(f" {r['vehicles']:2d} | {r.get('workers', 0):7d} | {r['rate_hz_min']:7.1f} / {r['rate_hz_mean']:6.1f}   "
+                     f"| {r['tick_p50_ms']:6.3f} | {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:12.1f} "
+                     f"| {r.get('cpu_ms_per_vehicle_tick', float('nan')):19.3f} "
                      f"| {r['sim_cpu_percent']:8.1f} ({r['sim_processes']})     | {'yes' if holds(r) else 'no'}")
     lines.append(f"largest N holding {RATE_HZ:.0f} Hz with p99 < {HOLDS_P99_MS:g} ms: {max_vehicles(rows)}")
     return "\n".join(lines)

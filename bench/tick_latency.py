@@ -17,14 +17,15 @@ def run(window_s: float = 10.0, rates_hz=RATES_HZ) -> list[dict]:
 
 
 def table(rows: list[dict]) -> str:
-    lines = [" mocap Hz | setpoints Hz | ticks | p50 ms | p99 ms | max ms | daemon CPU % of a core",
-             "----------|--------------|-------|--------|--------|--------|-----------------------"]
+    lines = [" mocap Hz | setpoints Hz | ticks | p50 ms | p99 ms | max ms | daemon CPU % of a core | CPU ms per tick",
+             "----------|--------------|-------|--------|--------|--------|------------------------|----------------"]
     for r in rows:
         if r.get("failed"):
             lines.append(f" {r['mocap_rate_hz']:8.0f} | did not reach hover: {r['failed']}")
             continue
         lines.append(f" {r['mocap_rate_hz']:8.0f} | {r['rate_hz_mean']:12.1f} | {r['ticks']:5d} | {r['tick_p50_ms']:6.3f} "
-                     f"| {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:5.1f}")
+                     f"| {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:22.1f} "
+                     f"| {r['cpu_ms_per_vehicle_tick']:15.3f}")
     return "\n".join(lines)
 
 

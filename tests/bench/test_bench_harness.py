@@ -1,6 +1,10 @@
 """The benchmark harness flies the real daemon and simulator and reads its figures back; the
 figures' values are the benchmark's business, their meaning and consistency are checked here."""
 
+import os
+
+import pytest
+
 from bench import scale
 from bench.fleet_flight import fly
 
@@ -14,6 +18,10 @@ def test_a_measured_flight_reports_consistent_figures():
     assert r["ticks"] >= 0.9 * 2 * 200 * r["window_s"]
     assert 0.0 < r["tick_p50_ms"] <= r["tick_p99_ms"] <= r["tick_max_ms"]
     assert 0.0 < r["cpu_percent"] < 200.0 and r["sim_cpu_percent"] > 0.0
+    # a fleet is shared out over the daemon's workers (one per core): their CPU counts, per tick
+    assert r["workers"] == min(2, os.cpu_count())
+    expected = r["cpu_percent"] / 100.0 * r["window_s"] * 1e3 / r["ticks"]
+    assert r["cpu_ms_per_vehicle_tick"] == pytest.approx(expected, rel=0.05)
 
 
 def test_holding_100_hz_needs_every_vehicle_at_rate_and_p99_below_5_ms():
@@ -39,18 +47,48 @@ def test_the_report_names_the_machine_the_command_and_each_target():
                 "headless": dict(window, p99_ms=1.0, tui_cpu_percent=None),
                 "tui": dict(window, p99_ms=1.2, tui_cpu_percent=12.0)}
     result = {"machine": run.machine(), "quick": True, "duration_s": 1.0, "ukf": est, "ukf_speedup": est["ukf_speedup"],
-              "tick_latency": [row], "tick_p50_ms_200hz": 0.5, "tick_p99_ms_200hz": 0.9,
+              "tick_latency": [dict(row, cpu_ms_per_vehicle_tick=0.2)], "tick_p50_ms_200hz": 0.3,
+              "tick_p99_ms_200hz": 0.45, "cpu_ms_per_vehicle_tick": 0.3,
               "scale": [dict(row, mocap_rate_hz=100.0, vehicles=4)], "max_vehicles_100hz": 4,
               "tui_attached": attached, "tui_p99_ratio": tui_attached.p99_ratio(attached)}
     text = run.markdown(result, "groundstation bench --quick")
     assert "cores" in result["machine"] and "`groundstation bench --quick`" in text
     lines = run.targets(result)
-    assert "met (0.900 ms)" in lines[1] and "NOT met" in lines[2] and "N measured holding 100 Hz with p99 < 5 ms: 4" in lines[2]
-    assert lines[3].endswith("met (1.200 vs 1.000 ms, 1.20×)") and "NOT" not in lines[3]
+    assert "≤ 0.5 ms" in lines[1] and lines[1].endswith(": met (0.450 ms)")
+    assert "≤ 0.25 ms" in lines[2] and lines[2].endswith("NOT met (0.300 ms)")
+    assert "NOT met" in lines[3] and "N measured holding 100 Hz with p99 < 5 ms: 4" in lines[3]
+    assert lines[4].endswith("met (1.200 vs 1.000 ms, 1.20×)") and "NOT" not in lines[4]
     for heading in ("## Estimator step", "## Tick latency", "## Scale", "## Tick latency with the operator's screen"):
         assert heading in text
     assert "p99 with the TUI / headless: 1.20 (target ≤ 1.5)" in tui_attached.table(attached)
-    assert "NOT met (the flight did not reach hover)" in run.targets(dict(result, tui_p99_ratio=None))[3]
+    assert "NOT met (the flight did not reach hover)" in run.targets(dict(result, tui_p99_ratio=None))[4]
+
+
+def test_quick_json_keeps_its_keys_and_adds_the_cpu_per_vehicle_tick(tmp_path, monkeypatch):
+    """`bench --quick --json`: the keys scripts read, from a run whose flights are stubbed."""
+    import json
+
+    from bench import run, scale as scale_mod, tick_latency, tui_attached, ukf
+
+    def flown(n, rate, window):
+        return {"vehicles": n, "mocap_rate_hz": rate, "window_s": window, "rate_hz_min": rate, "rate_hz_mean": rate,
+                "tick_p50_ms": 0.3, "tick_p99_ms": 0.4, "tick_max_ms": 1.0, "ticks": 100, "cpu_percent": 5.0,
+                "cpu_ms_per_vehicle_tick": 0.2, "sim_cpu_percent": 3.0, "sim_processes": 1, "workers": 0,
+                "modes": ["position"]}
+
+    real = ukf.run
+    monkeypatch.setattr(ukf, "run", lambda steps: real(60))
+    monkeypatch.setattr(tick_latency, "run", lambda w: [flown(1, r, w) for r in tick_latency.RATES_HZ])
+    monkeypatch.setattr(scale_mod, "run", lambda w, sizes: [flown(n, 100.0, w) for n in sizes])
+    monkeypatch.setattr(tui_attached, "run", lambda w, c: {"failed": "stubbed"})
+    monkeypatch.setattr(tui_attached, "table", lambda r: "")
+    monkeypatch.setattr(tui_attached, "p99_ratio", lambda r: None)
+    out = tmp_path / "bench.json"
+    assert run.main(["--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    for key in ("ukf_speedup", "tick_p50_ms_200hz", "tick_p99_ms_200hz", "max_vehicles_100hz", "cpu_ms_per_vehicle_tick"):
+        assert key in data, key
+    assert data["cpu_ms_per_vehicle_tick"] == 0.2 and data["max_vehicles_100hz"] == 32
 
 
 def test_a_fleet_that_cannot_be_flown_is_a_row_saying_why():
