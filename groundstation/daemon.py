@@ -62,7 +62,8 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
         if opts.workers > 1 and len(cfg.vehicles) > 1:
             from groundstation import workers
 
-            return await workers.supervise(cfg, opts, out, err)
+            if len(workers.shards(cfg, opts.workers)) > 1:  # one link for all: one process owns it
+                return await workers.supervise(cfg, opts, out, err)
         return await _fly(cfg, opts, out, _print_event)
     finally:
         if out.dropped or err.dropped:
