@@ -1,7 +1,8 @@
 """Where a tick's CPU goes: cProfile of the real daemon over a hover window, grouped by part.
 
-The daemon is the one bench/fleet_flight.py flies (real processes, UDP, the simulated fleet), started
-under this module's `--daemon` wrapper, which profiles its main thread (the event loop) only between
+The daemon is the one bench/fleet_flight.py flies (real processes, UDP, the simulated fleet), in one
+process (`--workers 1`: a fleet's vehicles then share its batched estimator), started under this
+module's `--daemon` wrapper, which profiles its main thread (the event loop) only between
 two signals the harness sends once every vehicle hovers (take-off and calibration stay out of it),
 timed by the thread's CPU clock (the event loop's idle wait costs nothing, a sendto what the kernel
 spends in it).
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import shutil
 import signal
@@ -66,7 +68,7 @@ def profile(n: int, rate_hz: float, window_s: float, top: int = 25) -> dict:
             readline(daemon, 0.5)
         t1 = time.monotonic()
         daemon.send_signal(STOP)
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 30.0
         while not stats_path.exists() and time.monotonic() < deadline:
             readline(daemon, 0.2)
         daemon.send_signal(signal.SIGUSR2)
@@ -85,7 +87,7 @@ def _start_profiled_daemon(n: int, mav_port: int, mocap_port: int, out: Path, st
 
     return subprocess.Popen(
         [sys.executable, "-m", "bench.profile_tick", "--daemon", str(stats_path), "daemon", "--vehicles", str(n),
-         "--json", "--mocap", f"sim:127.0.0.1:{mocap_port}", "--set", f"link.url=udpin:127.0.0.1:{mav_port}",
+         "--workers", "1", "--json", "--mocap", f"sim:127.0.0.1:{mocap_port}", "--set", f"link.url=udpin:127.0.0.1:{mav_port}",
          "--set", f"log.dir={out}"],
         stdout=subprocess.PIPE, stderr=open(out / "daemon.err", "w"), text=True)
 
@@ -136,7 +138,8 @@ def _daemon(stats_path: str, argv: list[str]) -> int:
 
     def dump(*_) -> None:
         profiler.disable()
-        profiler.dump_stats(stats_path)
+        profiler.dump_stats(stats_path + ".part")
+        os.replace(stats_path + ".part", stats_path)  # whole, once the harness sees it
 
     signal.signal(STOP, dump)
     return cli.main(argv)
