@@ -40,6 +40,7 @@ HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehi
 FORCE_SETTLE_S = 0.3  # after lift-off, before the force estimate is read as thrust-model error
 NOISE_SKIP_S = 0.5  # the start of the calibration, where the estimate still settles, is not noise
 MIN_IMU_SAMPLES = 50  # accelerometer samples of the hover calibration it takes to measure their noise
+MIN_ACCEL_SIGMA_M_S2 = 0.01  # a measured noise is never taken for less (a still, noiseless IMU in a test)
 FAILSAFE_THRUST_OF_G = 0.95  # sinks at about 0.5 m/s²: from 1 m it touches down at ~1 m/s
 
 
@@ -128,7 +129,9 @@ class ControlLoop:
         self.force_offset_ned_n = np.zeros(3)
         self._history = CommandHistory()
         self.imu = ImuQueue(cfg.estimator)  # accelerometer samples waiting for the pose after them
-        self._imu_innovations: list[np.ndarray] = []  # in the hover calibration: what the accelerometer's noise is
+        self._imu_residuals: list[np.ndarray] = []  # in the hover calibration: the accelerometer's bias and noise
+        self._imu_bias = np.zeros(3)  # body FRD m/s², measured in the hover calibration
+        self._imu_trusted = False  # fused only once its bias and noise are measured
         self._est_t_s: float | None = None
         self._last_pose_t_s = -math.inf
         self._last_step_s: float | None = None
@@ -599,13 +602,17 @@ class ControlLoop:
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))
         steady = times >= times[0] + min(NOISE_SKIP_S, 0.5 * (times[-1] - times[0]))
         self.noise_floor = noise_floor.measure(times[steady], forces[steady], self.switching.cfg.dwell_s)
-        if len(self._imu_innovations) > MIN_IMU_SAMPLES:
-            # in hover, on the calibrated model, the innovations are the accelerometer's own noise
-            # (vibration mostly, which no datasheet gives): the filter weighs it by what it is
-            sigma = np.sqrt(np.mean(np.square(self._imu_innovations), axis=0))
-            self.estimator.set_accel_noise(sigma)
-            self.events.append((now_s, "accelerometer noise measured in hover: " + _fmt(sigma) + " m/s² (FRD)"))
-        self._imu_innovations = []
+        if len(self._imu_residuals) > MIN_IMU_SAMPLES:
+            # in hover, on the identified model and the poses alone, what the accelerometer says beyond
+            # the model is its bias (a raw IMU's, or what EKF2 left of it) and its noise (vibration
+            # mostly, which no datasheet gives): taken out, and weighed by what it is, from now on
+            residuals = np.array(self._imu_residuals)
+            self._imu_bias, sigma = residuals.mean(axis=0), residuals.std(axis=0)
+            self.estimator.set_accel_noise(np.maximum(sigma, MIN_ACCEL_SIGMA_M_S2))
+            self._imu_trusted = True
+            self.events.append((now_s, f"accelerometer measured in hover: bias {_fmt(self._imu_bias)}, noise "
+                                       f"{_fmt(sigma)} m/s² (FRD); fused from now on"))
+        self._imu_residuals = []
         self.events.append((now_s, self.noise_floor.summary()))
         verdict = self.noise_floor.verdict(self.switching.cfg.threshold_n)
         if verdict is not None and self.admittance_enabled:
@@ -642,10 +649,11 @@ class ControlLoop:
         for sample in self.imu.due(t_s, self._est_t_s):
             u, w = self._history.mean(self._est_t_s, sample.t_s)
             self.estimator.predict(sample.t_s, self.thrust.accel_m_s2(u), w)
-            innovation, _ = self.estimator.update_imu(sample)
             self._est_t_s = sample.t_s
-            if self._calibrating_hover:
-                self._imu_innovations.append(innovation)
+            if self._imu_trusted:
+                self.estimator.update_imu(ImuSample(sample.t_s, sample.specific_force_frd_m_s2 - self._imu_bias))
+            elif self._calibrating_hover:
+                self._imu_residuals.append(self.estimator.imu_residual(sample))
 
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),

@@ -22,6 +22,7 @@ HOLD_WINDOW_S = 10.0
 HOLD_SETTLE_S = 1.5
 PLATEAU_FRACTION = 0.98
 SWITCH_WINDOW_S = 0.2  # the body-rate command around a switch is judged within this of it
+LATENCY_STEP_S, MAX_LATENCY_S = 0.01, 0.25  # the felt latency's grid
 RETURN_WINDOW_S = 8.0  # after an interaction, how long the report watches it return onto Λd
 RETURNED_M = 0.05  # within this of Λd it is back
 
@@ -103,7 +104,8 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
     a_d = np.gradient(v_d, tt, axis=0) if len(tt) > 1 else np.zeros_like(v_d)
     x_rel, v_rel, a_rel = p_true - p_d, v_true - v_d, a_true - a_d
     stiff = float(np.mean(cfg.admittance.stiffness_n_per_m)) > 0.0
-    mass = damping = stiffness = None
+    mass = damping = stiffness = latency = None
+    impedance = (None, None)
     if in_inter_truth.sum() > 50:
         # stack every axis that moved: f_i = M a_i + D v_i (+ K x_i), relative to Λd
         axes = [i for i in range(3) if np.ptp(f_true[in_inter_truth, i]) > 0.1]
@@ -118,6 +120,7 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
             coef, *_ = np.linalg.lstsq(A, y, rcond=None)
             mass, damping = float(coef[0]), float(coef[1])
             stiffness = float(coef[2]) if stiff else None
+            latency, impedance = felt_latency(tt, fit, axes, f_true, cols)
 
     ref = np.column_stack([np.interp(tt, t, log[c]) for c in ("xr_m", "yr_m", "zr_m")])
     ref_v = np.column_stack([np.interp(tt, t, log[c]) for c in ("vxr_m_s", "vyr_m_s", "vzr_m_s")])
@@ -178,6 +181,9 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         "apparent_mass_kg": None if mass is None else round(mass, 4),
         "apparent_damping_ns_per_m": None if damping is None else round(damping, 4),
         "apparent_stiffness_n_per_m": None if stiffness is None else round(stiffness, 4),
+        "felt_latency_s": latency,
+        "impedance_mass_kg": impedance[0],
+        "impedance_damping_ns_per_m": impedance[1],
         "configured_stiffness_n_per_m": float(np.mean(cfg.admittance.stiffness_n_per_m)),
         "trajectory_rms_m": None if trajectory_rms is None else round(trajectory_rms, 4),
         "returns": returns,
@@ -193,6 +199,28 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         "force_compensation": cfg.controller.force_compensation,
         "flight_duration_s": round(float(t[-1] - t0), 2),
     }
+
+
+def felt_latency(tt: np.ndarray, fit: np.ndarray, axes: list[int], f_true: np.ndarray, cols) -> tuple:
+    """The hand's force and the motion it makes, with the delay between them fitted too:
+    f(t − δ) = M a(t) + D v(t) (+ K x(t)) over the same samples, δ on a grid of LATENCY_STEP_S up to
+    MAX_LATENCY_S. A plain fit reads a delay as extra mass and less damping; this one gives the
+    impedance the hand feels and, apart, how late (the estimator's lag, the vehicle's). Returns
+    (δ s, (M kg, D N·s/m)), rounded."""
+    dt = float(np.median(np.diff(tt))) if len(tt) > 1 else LATENCY_STEP_S
+    rows = np.flatnonzero(fit)
+    best = None
+    for delay in np.arange(0.0, MAX_LATENCY_S + 1e-9, LATENCY_STEP_S):
+        k = int(round(delay / dt))
+        keep = rows[rows >= k]
+        A = np.vstack([np.column_stack([c[keep, i] for c in cols]) for i in axes])
+        y = np.concatenate([f_true[keep - k, i] for i in axes])
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        sse = float(np.mean((A @ coef - y) ** 2))
+        if best is None or sse < best[0]:
+            best = (sse, delay, coef)
+    _, delay, coef = best
+    return round(float(delay), 3), (round(float(coef[0]), 4), round(float(coef[1]), 4))
 
 
 def switch_body_rates(t: np.ndarray, mode: np.ndarray, log: dict) -> list[float]:
@@ -220,6 +248,9 @@ def table(r: dict) -> str:
         ("f̂ RMS error on the plateaus (N)", f(r["force_rms_error_n"]), "< 0.1"),
         ("felt mass (kg)", f(r["apparent_mass_kg"]), f"{r['configured_mass_kg']:g}"),
         ("felt damping (N·s/m)", f(r["apparent_damping_ns_per_m"]), f"{r['configured_damping_ns_per_m']:g}"),
+        ("felt impedance with its latency: M (kg), D (N·s/m), latency (s)",
+         f"{f(r.get('impedance_mass_kg'))}, {f(r.get('impedance_damping_ns_per_m'))}, {f(r.get('felt_latency_s'), '{:.2f}')}",
+         f"{r['configured_mass_kg']:g}, {r['configured_damping_ns_per_m']:g}, —"),
         ("hover RMS (m)", f(r["hover_rms_m"], "{:.4f}"), "< 0.02"),
         ("hold drift after release (m)", ", ".join(f(d["drift_m"], "{:.4f}") for d in r["hold_drift"]) or "n/a", "< 0.05 over 10 s"),
         ("hover thrust identified", f(r["hover_thrust_identified"], "{:.4f}"), ""),
@@ -245,6 +276,8 @@ def summary(r: dict) -> str:
         f"felt mass {f(r['apparent_mass_kg'], ' kg')} (configured {r['configured_mass_kg']}, "
         f"{f(r['mass_error_percent'], ' %')}), felt damping {f(r['apparent_damping_ns_per_m'], ' N·s/m')} "
         f"(configured {r['configured_damping_ns_per_m']}, {f(r['damping_error_percent'], ' %')})",
+        f"felt impedance with its latency fitted apart: M {f(r.get('impedance_mass_kg'), ' kg')}, "
+        f"D {f(r.get('impedance_damping_ns_per_m'), ' N·s/m')}, {f(r.get('felt_latency_s'), ' s')} late",
         f"hover RMS {f(r['hover_rms_m'], ' m')}, hold drift after release: "
         + (", ".join(f"{d['drift_m']} m over {d['window_s']} s" for d in r["hold_drift"]) or "n/a"),
         f"hover thrust identified in flight: {r['hover_thrust_identified']}",

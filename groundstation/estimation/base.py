@@ -23,7 +23,7 @@ from filterpy.kalman import MerweScaledSigmaPoints
 
 from groundstation import frames
 from groundstation.config import EstimatorConfig, VehicleConfig
-from groundstation.estimation import model
+from groundstation.estimation import accel, model
 from groundstation.estimation.layout import ATT, FORCE, N_MEAS, N_STATE, POS, RATES, TORQUE, VEL
 from groundstation.estimation.state import EstimatorState, PredictedState, UpdateResult
 from groundstation.types import Pose
@@ -200,6 +200,17 @@ class ErrorStateUKF(abc.ABC):
         result = self._correct(lambda: self._imu_update_moments(self._x, self._P, z, thrust), 3)
         self._imu_nis = result.nis
         return result
+
+    def imu_residual(self, sample: ImuSample) -> np.ndarray:
+        """z − h(x̂) (body FRD, m/s²) of an accelerometer sample at the filter time, without fusing
+        it: what the accelerometer says beyond the model, for measuring its bias and noise before
+        it is trusted (call predict(sample.t_s, …) first, as for update_imu)."""
+        self._require_at(sample.t_s, "IMU sample")
+        thrust = self._thrust_input_m_s2 if self._thrust_input_m_s2 is not None else self._thrust_eff_m_s2
+        if thrust is None:
+            raise ValueError("imu_residual needs the thrust input: predict(t_s, thrust, rates) first")
+        z = np.asarray(sample.specific_force_frd_m_s2, float).reshape(3)
+        return z - accel.measure(self._x, self._q_ref, thrust, self._params)
 
     def _correct(self, moments, n_meas: int) -> UpdateResult:
         """Apply one measurement update, moments() -> (x, P, innovation, NIS), and the reset; when
