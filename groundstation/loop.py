@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -108,8 +109,13 @@ class CommandHistory:
 
 
 class ControlLoop:
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, sent: Callable[[Command | None], Command | None] | None = None):
+        """`sent`: what the vehicle was sent, given what a tick decided (None: nothing); the
+        estimator predicts with that. Flying, it is the decision itself; a replay
+        (groundstation/replay) gives the commands the vehicle really got, whatever its own
+        parameters decide."""
         self.cfg = cfg
+        self._sent = sent
         self.estimator = ForceEstimator(cfg.vehicle, cfg.estimator)
         self.controller = PositionController(cfg.controller)
         self.admittance = Admittance(cfg.admittance)
@@ -324,7 +330,7 @@ class ControlLoop:
             return self._send(Command.idle(now_s))
         if self.mode == Mode.LINK_LOST:
             self._est = self.estimator.state()
-            return None
+            return self._send(None)
         self._check_mocap(now_s)
         if self.mode == Mode.FAILSAFE:
             self._est = self.estimator.state()
@@ -631,9 +637,12 @@ class ControlLoop:
         self._last_pose_t_s = pose.t_s
         self.poses_fused += 1
 
-    def _send(self, cmd: Command) -> Command:
-        self._history.append(cmd.t_s, cmd.thrust_norm, cmd.rates_frd_rad_s)
-        self._last_cmd = cmd
+    def _send(self, cmd: Command | None) -> Command | None:
+        if self._sent is not None:
+            cmd = self._sent(cmd)
+        if cmd is not None:
+            self._history.append(cmd.t_s, cmd.thrust_norm, cmd.rates_frd_rad_s)
+            self._last_cmd = cmd
         return cmd
 
     def _set_mode(self, now_s: float, mode: Mode, text: str) -> None:
