@@ -265,6 +265,43 @@ def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Confi
     return cfg
 
 
+def overridden(cfg: Config, path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """`cfg` (a recorded one, say) with the keys of the file at `path`, then `section.key=value`
+    strings, applied and validated as load() does them."""
+    data, origins = _data(cfg), dict(cfg.origins)
+    if path is not None:
+        user = _read(Path(path))
+        data = _merge(data, user, str(path))
+        origins.update(_keys_of(user, str(path)))
+    for item in overrides:
+        new = _parse_override(item)
+        data = _merge(data, new, "--set")
+        origins.update(_keys_of(new, "--set"))
+    out = _build(data, str(path) if path else "--set")
+    out.origins.update(origins)
+    return out
+
+
+def override_keys(path: str | Path | None = None, overrides: Iterable[str] = ()) -> frozenset[str]:
+    """The "section.key"s the file at `path` and the `section.key=value` strings name."""
+    keys = set(_keys_of(_read(Path(path)), str(path))) if path is not None else set()
+    for item in overrides:
+        keys.update(_keys_of(_parse_override(item), "--set"))
+    return frozenset(keys)
+
+
+def as_data(cfg: Config) -> dict:
+    """The config as the nested dict a file gives ([[vehicles]] as FleetEntry values): what
+    from_data reads back."""
+    return _data(cfg)
+
+
+def from_data(data: dict, source: str) -> Config:
+    """A config from the nested dict as_data gives, over the defaults (a key it lacks keeps its
+    default: a config recorded before that key existed), validated as a file is."""
+    return _build(_merge(_read(DEFAULT_PATH), data, source), source)
+
+
 def _keys_of(data: dict, source: str) -> dict:
     return {f"{section}.{key}": source for section, values in data.items() if isinstance(values, dict)
             for key in values}
