@@ -65,23 +65,11 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
 
     f_norm = np.linalg.norm(f_true, axis=1)
     pushes = intervals(tt, f_norm > PUSH_EPS_N)
-    inter = intervals(t, mode == "interaction")
+    switching = switching_figures(t, mode, truth, cfg.switching.threshold_n, cfg.switching.dwell_s)
+    inter = switching["interaction_intervals"]
     in_inter_truth = np.zeros(tt.shape, bool)
     for a, b in inter:
         in_inter_truth |= (tt >= a) & (tt <= b)
-
-    def near_push(a: float, b: float) -> bool:
-        return any(a <= pe + cfg.switching.dwell_s + SETTLE_AFTER_PUSH_S and b >= ps for ps, pe in pushes)
-
-    false_switches = sum(1 for a, b in inter if not near_push(a, b))
-    # detection delay: from the moment the push could be detected (the true |f| first above the
-    # threshold) to the switch, so a push's ramp does not count as the ground station's delay
-    delays = []
-    for ps, pe in pushes:
-        above = np.flatnonzero((tt >= ps) & (tt <= pe) & (f_norm > cfg.switching.threshold_n))
-        detectable = float(tt[above[0]]) if above.size else ps
-        starts = [a for a, _ in inter if ps <= a <= pe + cfg.switching.dwell_s + 1.0]
-        delays.append(round(float(starts[0] - detectable), 3) if starts else None)
 
     f_hat = np.column_stack([np.interp(tt, t, log[c]) for c in ("fx_n", "fy_n", "fz_n")])
     plateau = np.zeros(tt.shape, bool)
@@ -143,9 +131,9 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         "max_height_m": round(float(height.max()), 3),
         "pushes_s": [[round(a - t0, 3), round(b - t0, 3)] for a, b in pushes],
         "interaction_intervals": [[round(a - t0, 3), round(b - t0, 3)] for a, b in inter],
-        "switches": 2 * len(inter),
-        "false_switches": false_switches,
-        "detect_delay_s": delays,
+        "switches": switching["switches"],
+        "false_switches": switching["false_switches"],
+        "detect_delay_s": switching["detect_delay_s"],
         "force_rms_error_n": None if force_rms is None else round(force_rms, 4),
         "apparent_mass_kg": None if mass is None else round(mass, 4),
         "apparent_damping_ns_per_m": None if damping is None else round(damping, 4),
@@ -161,6 +149,36 @@ def evaluate_columns(log: dict, truth: dict, cfg: Config) -> dict:
         "force_compensation": cfg.controller.force_compensation,
         "flight_duration_s": round(float(t[-1] - t0), 2),
     }
+
+
+def switching_figures(t: np.ndarray, mode: np.ndarray, truth: dict | None, threshold_n: float,
+                      dwell_s: float) -> dict:
+    """What the switching rule did on one flight (`t`, `mode` per tick; `truth` as evaluate_columns
+    takes it, on the same clock): its interaction intervals and switches (into and out of
+    interaction); with the truth also the false switches (interaction far from every true push) and
+    per push the detection delay (None: never detected). Without it those two are None."""
+    inter = intervals(t, np.asarray(mode) == "interaction")
+    out = {"interaction_intervals": inter, "switches": 2 * len(inter), "false_switches": None, "detect_delay_s": None}
+    if not truth:
+        return out
+    tt = truth["t_mono_s"]
+    f_norm = np.linalg.norm(np.column_stack([truth["fx_n"], truth["fy_n"], truth["fz_n"]]), axis=1)
+    pushes = intervals(tt, f_norm > PUSH_EPS_N)
+
+    def near_push(a: float, b: float) -> bool:
+        return any(a <= pe + dwell_s + SETTLE_AFTER_PUSH_S and b >= ps for ps, pe in pushes)
+
+    out["false_switches"] = sum(1 for a, b in inter if not near_push(a, b))
+    # detection delay: from the moment the push could be detected (the true |f| first above the
+    # threshold) to the switch, so a push's ramp does not count as the ground station's delay
+    delays = []
+    for ps, pe in pushes:
+        above = np.flatnonzero((tt >= ps) & (tt <= pe) & (f_norm > threshold_n))
+        detectable = float(tt[above[0]]) if above.size else ps
+        starts = [a for a, _ in inter if ps <= a <= pe + dwell_s + 1.0]
+        delays.append(round(float(starts[0] - detectable), 3) if starts else None)
+    out["detect_delay_s"] = delays
+    return out
 
 
 def switch_body_rates(t: np.ndarray, mode: np.ndarray, log: dict) -> list[float]:
