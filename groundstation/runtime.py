@@ -101,28 +101,18 @@ class Runtime:
         self._arm_watchdog(1.5 * self._watchdog_period_s)
 
     async def _adopt_vehicle_params(self) -> None:
-        """What the vehicle tells, logged and used: its hover thrust and thrust curve; its mass only
-        where it knows it (PX4 SIH) and the user has not written one ("the mass is the user's")."""
+        """What the vehicle tells, logged and used (vehicle_params.adoption: a .tlog replay adopts the same)."""
         params = await vehicle_params.read(self.link)
         self.vehicle_params = params
         self._event(vehicle_params.summary(params))
         now = time.monotonic()
-        hover, factor, sih_mass = params["MPC_THR_HOVER"], params["THR_MDL_FAC"], params["SIH_MASS"]
-        if hover is not None and 0.05 < hover < 0.95:
-            self.loop.set_hover_thrust(now, hover, "MPC_THR_HOVER from the vehicle")
-            self.link.status.hover_thrust_param = hover
-        else:
-            self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
-        if factor is not None and 0.0 <= factor <= 1.0:
-            self.loop.set_thrust_model(now, factor, "THR_MDL_FAC from the vehicle")
-        origin, user_mass = self.cfg.origin("vehicle.mass_kg"), self.cfg.user_set("vehicle.mass_kg")
-        if not user_mass and sih_mass is not None and sih_mass > 0.0:
-            self.loop.set_mass(now, sih_mass, "SIH_MASS from the vehicle")
-        elif user_mass:
-            self._event(f"mass {self.loop.mass_kg:.3f} kg (from {origin})")
-        else:
-            self._event(f"mass {self.loop.mass_kg:.3f} kg from {origin}: the vehicle does not tell its mass; "
-                        "weigh it and set [vehicle] mass_kg, or the hand feels M and D scaled by the error")
+        calls, lines = vehicle_params.adoption(params, self.cfg)
+        for method, args in calls:
+            getattr(self.loop, method)(now, *args)
+            if method == "set_hover_thrust":
+                self.link.status.hover_thrust_param = args[0]
+        for line in lines:
+            self._event(line)
 
     async def close(self) -> None:
         self._guarding = False
