@@ -4,6 +4,9 @@ second, so a crash or a `kill -9` loses at most the last second):
   STEM.csv         the estimator/controller, one row per control tick (columns below)
   STEM.events.txt  one line per event (mode switch, command and ack, failsafe, ...):
                    `t_s text`, t_s on the monotonic clock like the CSV; line-buffered
+  STEM.inputs      every call into the control loop, in order and bit-exact, with what each tick
+                   answered: what `groundstation replay` re-runs (groundstation/replay/inputlog.py;
+                   written by the runtime's recording loop, flushed as often as the CSV)
   STEM.tlog        the raw MAVLink 2 stream, both directions, in the standard telemetry-log format
                    that pymavlink (`mavutil.mavlink_connection("STEM.tlog")`, mavlogdump.py) and
                    QGroundControl read: each frame as on the wire (signature included when signed),
@@ -60,6 +63,7 @@ class FlightLog:
         self.path = self.dir / f"{stem}.csv"
         self.events_path = self.dir / f"{stem}.events.txt"
         self.tlog_path = self.dir / f"{stem}.tlog"
+        self.inputs_path = self.dir / f"{stem}.inputs"
         self._csv = self.path.open("w", buffering=1 << 16)
         self._events = self.events_path.open("w", buffering=1)
         self._tlog = None  # opened by the first frame (a link that has none writes no .tlog)

@@ -23,6 +23,8 @@ from groundstation.identification import vehicle_params
 from groundstation.link.base import VehicleLink
 from groundstation.loop import ControlLoop
 from groundstation.mocap.base import MocapAdapter
+from groundstation.replay.inputlog import InputLogWriter
+from groundstation.replay.recorder import RecordingLoop
 from groundstation.types import Mode
 
 STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 wants > 2 Hz for 1 s before it accepts OFFBOARD
@@ -65,7 +67,9 @@ class Runtime:
         self.mocap = mocap
         if hasattr(mocap, "bind_link"):
             mocap.bind_link(link)  # a pose source that reads the vehicle's own telemetry (--mocap vehicle)
-        self.loop = ControlLoop(cfg)
+        # with a flight log, every input of the loop goes to STEM.inputs too (groundstation replay)
+        self.inputs = InputLogWriter(log.inputs_path) if log is not None else None
+        self.loop = RecordingLoop(cfg, self.inputs) if self.inputs is not None else ControlLoop(cfg)
         self.log = log
         self.on_event = on_event
         self._tasks: list[asyncio.Task] = []
@@ -124,6 +128,8 @@ class Runtime:
         self._drain_events()
         self.mocap.close()
         self.link.close()
+        if self.inputs is not None:
+            self.inputs.close()
         if self.log is not None:
             self.log.close()
 

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from groundstation.config import Config
 from groundstation.estimation import ImuSample
 from groundstation.loop import ControlLoop
+from groundstation.replay.inputlog import InputLogWriter
+from groundstation.replay.recorder import RecordingLoop
 from groundstation.report import evaluate_columns
 from groundstation.types import LandedState, Mode, Pose, VehicleStatus
 from sim_bridge.flight_controller import Multicopter
@@ -66,14 +69,16 @@ IMU_PERIOD_S, IMU_LATENCY_S = 0.01, 0.003  # HIGHRES_IMU at 100 Hz over a link a
 
 
 class Lockstep:
-    def __init__(self, cfg: Config, sim: SimConfig, scenario: Scenario | None = None):
+    def __init__(self, cfg: Config, sim: SimConfig, scenario: Scenario | None = None, inputs: Path | None = None):
+        """`inputs`: record the loop's inputs there, as the runtime does (close() writes the rest)."""
         self.cfg = cfg
         self.vehicle_model = Multicopter(sim)
         self.quad = self.vehicle_model.quad
         self.landed_thrust_norm = sim.autopilot.landed_thrust_norm
         self.mocap = MocapModel(sim.mocap)
         self.latency_s = sim.mocap.latency_s
-        self.loop = ControlLoop(cfg)
+        self.inputs = InputLogWriter(inputs) if inputs is not None else None
+        self.loop = RecordingLoop(cfg, self.inputs) if self.inputs is not None else ControlLoop(cfg)
         self.loop.set_hover_thrust(0.0, sim.px4.MPC_THR_HOVER, "MPC_THR_HOVER")
         self.loop.set_thrust_model(0.0, sim.px4.THR_MDL_FAC, "THR_MDL_FAC")  # as the runtime reads them at connect
         self.scenario = scenario
@@ -142,6 +147,10 @@ class Lockstep:
         tr.thrust.append(cmd.thrust_norm)
         tr.rates.append(np.array(cmd.rates_frd_rad_s, float))
         tr.hover_thrust.append(s.hover_thrust)
+
+    def close(self) -> None:
+        if self.inputs is not None:
+            self.inputs.close()
 
     def report(self) -> dict:
         return evaluate_columns(*self.trace.report_columns(), self.cfg)
