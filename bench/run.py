@@ -32,12 +32,13 @@ def machine() -> str:
 
 
 def run(quick: bool, say=print) -> dict:
-    from bench import scale, tick_latency, ukf  # the benchmarks import the whole stack: not for --help
+    from bench import recording, scale, tick_latency, ukf  # the benchmarks import the whole stack: not for --help
 
     plan = QUICK if quick else FULL
     started = time.monotonic()
-    say(f"[1/3] estimator: stock filterpy UKF vs the project's, {plan['ukf_steps']} steps ...")
+    say(f"[1/3] estimator: stock filterpy UKF vs the project's, {plan['ukf_steps']} steps; recording the loop's inputs ...")
     est = ukf.run(plan["ukf_steps"])
+    est.update(recording.run())
     say(ukf.table(est))
     say(f"[2/3] tick latency inside the daemon, 1 vehicle, {plan['window_s']:.0f} s per rate ...")
     latency = tick_latency.run(plan["window_s"])

@@ -214,6 +214,8 @@ def table(result: dict) -> str:
             ("ForceEstimator + 1 IMU update", f"{r['project_imu_median_ms']:.3f}", f"{r['project_imu_p99_ms']:.3f}")]
     if "loop_median_ms" in r:
         rows.append(("ControlLoop.step", f"{r['loop_median_ms']:.3f}", f"{r['loop_p99_ms']:.3f}"))
+    if "record_mean_ms" in r:  # bench.recording: the input log, per tick (its mean includes the flushes)
+        rows.append(("input log, per tick (mean)", f"{r['record_mean_ms']:.4f}", f"{r['record_p99_ms']:.4f}"))
     w0, w1, w2 = (max(len(row[i]) for row in rows) for i in range(3))
     lines = [f"{a:<{w0}}  {b:>{w1}}  {c:>{w2}}" for a, b, c in rows]
     lines.insert(1, "-" * len(lines[0]))
