@@ -87,9 +87,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="draw the Fig. 4 style figure of a saved flight log")
     p.add_argument("log", metavar="LOG", help="flight log CSV (flight.csv)")
     p.add_argument("--truth", metavar="CSV", help="the simulator's truth log, to draw the true force too")
+    p.add_argument("--overlay", metavar="CSV", help="another flight log drawn over it (a replay's: replay --out)")
     p.add_argument("--out", metavar="PNG", help="figure file (default: LOG with .png)")
     p.add_argument("--config", metavar="FILE", help=argparse.SUPPRESS)
     p.add_argument("--set", action="append", default=[], help=argparse.SUPPRESS)
+
+    rp = sub.add_parser("replay", help="re-run the estimator, switching and admittance on a recorded flight "
+                                       "(--set: with other parameters), side by side with what was recorded")
+    _common(rp)
+    rp.add_argument("log", metavar="LOG", help="STEM.inputs, STEM.csv (the .inputs beside it), a demo directory, or a .tlog")
+    rp.add_argument("--truth", metavar="CSV", help="the simulator's truth log (default: truth.csv beside LOG)")
+    rp.add_argument("--json", action="store_true", help="print one JSON object: the recorded and the replayed figures")
+    rp.add_argument("--out", metavar="CSV", help="write the replayed flight log here (and its .events.txt), for plot --overlay")
 
     b = sub.add_parser("bench", help="benchmarks: estimator step, tick latency in the daemon, vehicles per process")
     from bench import run as bench_run
@@ -149,9 +158,13 @@ def main(argv: list[str] | None = None) -> int:
             if truth is None and (Path(args.log).parent / "truth.csv").exists():
                 truth = Path(args.log).parent / "truth.csv"
             out = plots.figure(args.log, args.out or Path(args.log).with_suffix(".png"), truth,
-                               cfg.switching.threshold_n)
+                               cfg.switching.threshold_n, overlay_csv=args.overlay)
             print(out)
             return 0
+        if args.command == "replay":
+            from groundstation.replay import cli as replay_cli
+
+            return replay_cli.run(args)
         if args.command == "analyze":
             from groundstation.analysis import cli as analysis_cli
 
