@@ -3,7 +3,8 @@
 Panels: x (north) and height, each with the reference (dashed), the actual position (solid) and the
 estimated external force (dotted, right axis; the true force in a thin line when known); then |f̂|
 against the switching threshold, with interaction mode shaded. Heights and vertical forces are drawn
-upwards positive (−z of NED), as in the paper.
+upwards positive (−z of NED), as in the paper. An overlay (another flight log on the same clock: a
+replay's, `groundstation replay --out`) adds its reference, its |f̂| and its interaction mode (hatched).
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from groundstation.report import intervals, read_truth
 
 
 def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | None = None,
-           threshold_n: float | None = None, title: str | None = None) -> Path:
+           threshold_n: float | None = None, title: str | None = None,
+           overlay_csv: str | Path | None = None) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -36,14 +38,24 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
     # on take-off and landing f̂ also holds the floor's reaction: draw it only while hovering
     hovering = np.isin(mode, ("calibrating", "position", "interaction"))
 
-    def shown(values) -> np.ndarray:
+    def shown(values, hovering=hovering) -> np.ndarray:
         return np.where(hovering, np.asarray(values, float), np.nan)
+
+    over = flightlog.read(overlay_csv) if overlay_csv else None
+    over_inter = []
+    if over is not None:
+        ot, omode = np.array(over["t_s"]) - t0, np.array(over["mode"])
+        over_inter = intervals(ot, omode == "interaction")
+        over_hovering = np.isin(omode, ("calibrating", "position", "interaction"))
+        over_name = Path(overlay_csv).stem
 
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True)
     panels = [("x", "x (north) [m]", 1.0), ("z", "height [m]", -1.0)]
     for ax, (name, label, sign) in zip(axes[:2], panels):
         ax.plot(t, sign * np.array(log[f"{name}r_m"]), "--", color="tab:green", label="reference")
         ax.plot(t, sign * np.array(log[f"{name}_m"]), "-", color="tab:blue", label="position (estimate)")
+        if over is not None:
+            ax.plot(ot, sign * np.array(over[f"{name}r_m"]), "-.", color="tab:purple", label=f"reference ({over_name})")
         ax.set_ylabel(label)
         fax = ax.twinx()
         fax.plot(t, sign * shown(log[f"f{name}_n"]), ":", color="tab:red", label="estimated force")
@@ -52,6 +64,8 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
         fax.set_ylabel(f"force {'up' if sign < 0 else 'north'} [N]", color="tab:red")
         for a, b in inter:
             ax.axvspan(a, b, color="0.85", zorder=0)
+        for a, b in over_inter:
+            ax.axvspan(a, b, fill=False, hatch="//", edgecolor="tab:purple", lw=0, zorder=0)
         lines = ax.get_lines() + fax.get_lines()
         ax.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8, ncol=2)
     ax = axes[2]
@@ -62,6 +76,10 @@ def figure(flight_csv: str | Path, out_png: str | Path, truth_csv: str | Path | 
     ax.axhline(threshold, ls="--", color="0.5", label=f"threshold {threshold:g} N")
     for a, b in inter:
         ax.axvspan(a, b, color="0.85", zorder=0)
+    if over is not None:
+        ax.plot(ot, shown(over["f_norm_n"], over_hovering), color="tab:purple", lw=0.8, label=f"|f̂| ({over_name})")
+    for a, b in over_inter:
+        ax.axvspan(a, b, fill=False, hatch="//", edgecolor="tab:purple", lw=0, zorder=0)
     ax.set_ylabel("|force| [N]")
     ax.set_xlabel("time since take-off [s]")
     ax.legend(loc="upper left", fontsize=8, ncol=3)
