@@ -1,5 +1,6 @@
-"""No data lost: `kill -9` the daemon in flight, then read its flight log back. The CSV (our reader)
-and the .tlog (pymavlink's own tlog reader, until EOF) must both reach the last second before the kill."""
+"""No data lost: `kill -9` the daemon in flight, then read its flight log back. The CSV (our reader),
+the .tlog (pymavlink's own tlog reader, until EOF) and the input log (which must still replay
+identically) must all reach the last second before the kill."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import time
 from procs import wait_status
 from safety_helpers import mavutil
 
+import numpy as np
+
 from groundstation import flightlog
+from groundstation.replay import engine, inputlog
 
 
 def test_sigkill_in_flight_leaves_a_readable_log_up_to_the_last_second(procs):
@@ -47,3 +51,9 @@ def test_sigkill_in_flight_leaves_a_readable_log_up_to_the_last_second(procs):
         assert t_kill_unix - 1.25 <= last <= t_kill_unix + 0.05, (sysid, t_kill_unix - last)
         recent = [s for s in stamps[sysid] if s > last - 1.0]
         assert len(recent) > per_second  # a dense stream right up to the end, not a stale tail
+
+    (inputs_path,) = procs.tmp.glob("flight-*.inputs")
+    inputs = inputlog.read(inputs_path)  # whole records up to the last flush
+    ticks = [r for r in inputs.records if type(r) is inputlog.Tick]
+    assert t_kill_mono - 1.25 <= ticks[-1].now_s <= t_kill_mono
+    assert np.array_equal(engine.replay(inputs, inputs.config).force_ned_n, engine.recorded(inputs).force_ned_n)
