@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 
 import numpy as np
 import pytest
@@ -162,3 +163,27 @@ def test_garbage_poses_are_the_loops_business_not_the_logs(tmp_path, capsys):
     code, out, err = _replay(path, capsys)
     assert code == 0, err
     assert "the loop raised" in out and "where the flight's did" in out
+
+
+@pytest.mark.parametrize("content,message", [
+    (b"", r"no TIMESYNC request of ours \(sysid 255\)"),
+    (b"\xfd" + bytes(300), r"no TIMESYNC request of ours"),
+], ids=["empty", "garbage"])
+def test_a_tlog_without_what_a_replay_needs_is_one_line(content, message, tmp_path, capsys):
+    path = tmp_path / "flight.tlog"
+    path.write_bytes(content)
+    code, out, err = _replay(path, capsys)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and re.search(message, err), err
+
+
+def test_a_tlog_without_poses_is_refused_saying_why(tmp_path, capsys):
+    """A flight on --mocap vehicle forwards no ODOMETRY: its .tlog has no poses to replay."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    frames = [mav.timesync_encode(0, 5_000_000_000).pack(mav),
+              mav.set_attitude_target_encode(10, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(mav)]
+    path = tmp_path / "flight.tlog"
+    path.write_bytes(b"".join(struct.pack(">Q", 1_700_000_000_000_000 + 4 * i) + f for i, f in enumerate(frames)))
+    code, out, err = _replay(path, capsys)
+    assert code == 2 and "no ODOMETRY sent: the poses are not in this .tlog" in err and len(err.strip().splitlines()) == 1
