@@ -23,7 +23,8 @@ from groundstation.types import VehicleStatus
 
 
 def resolve(log: str) -> Path:
-    """The file to replay: an input log where there is one, else the .tlog."""
+    """The file to replay: an input log where there is one, else the .tlog (a directory: its first
+    flight, flight-v1 of a fleet's)."""
     path = Path(log)
     if path.is_dir():
         found = sorted(path.glob("*.inputs")) or sorted(path.glob("*.tlog"))
@@ -49,6 +50,9 @@ def truth_beside(path: Path) -> Path | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.fleet import single_threaded_blas
+
+    single_threaded_blas()  # as the flight computed it (and no BLAS threads spinning for small matrices)
     try:
         return _run(args)
     except (inputlog.InputLogError, engine.ReplayError, tlog.TlogError, config.ConfigError) as exc:

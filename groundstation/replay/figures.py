@@ -76,7 +76,7 @@ def identity_line(recorded: Run, base: Run) -> str:
     if df is None or dr is None:
         return "with the recorded parameters: nothing to compare (no ticks, or not the same ticks)"
     same = df <= IDENTICAL and dr <= IDENTICAL and bool(np.all(base.mode == recorded.mode))
-    verdict = "identical (≤ 1e-9)" if same else "NOT identical: the loop's code is not the flight's"
+    verdict = "identical (≤ 1e-9)" if same else "NOT identical (has the loop's code changed since the flight?)"
     return f"with the recorded parameters: max |Δf̂| {df:.3g} N, max |Δreference| {dr:.3g} m, modes " \
            f"{'the same' if np.all(base.mode == recorded.mode) else 'differ'}: {verdict}"
 

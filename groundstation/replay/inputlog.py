@@ -17,8 +17,9 @@ A step or IMU sample whose values do not fit those layouts is written as a 'C' r
 
 The loop reads only `vehicle`'s VEHICLE_FIELDS and the pose's POSE_FIELDS (the body name is the
 demultiplexer's business); a replay hands it objects that have nothing else (tests/replay checks it).
-Records are packed as the calls come (~1 µs a tick) and written every FLUSH_S of loop time, so a
-crash loses at most that; a record cut off by it is reported, and the ones before it replay.
+Records are packed as the calls come and written every FLUSH_S of loop time (a few µs a tick in
+all: bench/recording.py), so a crash loses at most that; a record cut off by it is reported, and
+the ones before it replay.
 """
 
 from __future__ import annotations
