@@ -23,6 +23,8 @@ from groundstation.identification import vehicle_params
 from groundstation.link.base import VehicleLink
 from groundstation.loop import ControlLoop
 from groundstation.mocap.base import MocapAdapter
+from groundstation.replay.inputlog import InputLogWriter
+from groundstation.replay.recorder import RecordingLoop
 from groundstation.types import Mode
 
 STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 wants > 2 Hz for 1 s before it accepts OFFBOARD
@@ -65,7 +67,9 @@ class Runtime:
         self.mocap = mocap
         if hasattr(mocap, "bind_link"):
             mocap.bind_link(link)  # a pose source that reads the vehicle's own telemetry (--mocap vehicle)
-        self.loop = ControlLoop(cfg)
+        # with a flight log, every input of the loop goes to STEM.inputs too (groundstation replay)
+        self.inputs = InputLogWriter(log.inputs_path) if log is not None else None
+        self.loop = RecordingLoop(cfg, self.inputs) if self.inputs is not None else ControlLoop(cfg)
         self.log = log
         self.on_event = on_event
         self._tasks: list[asyncio.Task] = []
@@ -102,30 +106,20 @@ class Runtime:
         self._arm_watchdog(1.5 * self._watchdog_period_s)
 
     async def _adopt_vehicle_params(self) -> None:
-        """What the vehicle tells, logged and used: its hover thrust and thrust curve; its mass only
-        where it knows it (PX4 SIH) and the user has not written one ("the mass is the user's")."""
+        """What the vehicle tells, logged and used (vehicle_params.adoption: a .tlog replay adopts the same)."""
         params = await vehicle_params.read(self.link)
         self.vehicle_params = params
         self._event(vehicle_params.summary(params))
         now = time.monotonic()
-        hover, factor, sih_mass = params["MPC_THR_HOVER"], params["THR_MDL_FAC"], params["SIH_MASS"]
-        if hover is not None and 0.05 < hover < 0.95:
-            self.loop.set_hover_thrust(now, hover, "MPC_THR_HOVER from the vehicle")
-            self.link.status.hover_thrust_param = hover
-        else:
-            self._event(f"MPC_THR_HOVER not available, using config hover thrust {self.loop.hover_thrust:.3f}")
-        if factor is not None and 0.0 <= factor <= 1.0:
-            self.loop.set_thrust_model(now, factor, "THR_MDL_FAC from the vehicle")
+        calls, lines = vehicle_params.adoption(params, self.cfg)
+        for method, args in calls:
+            getattr(self.loop, method)(now, *args)
+            if method == "set_hover_thrust":
+                self.link.status.hover_thrust_param = args[0]
+        for line in lines:
+            self._event(line)
         if self.cfg.yaw.admittance and (params["MC_YAWRATE_I"] or 0.0) > 0.0:
             await self._free_yaw(params["MC_YAWRATE_I"])
-        origin, user_mass = self.cfg.origin("vehicle.mass_kg"), self.cfg.user_set("vehicle.mass_kg")
-        if not user_mass and sih_mass is not None and sih_mass > 0.0:
-            self.loop.set_mass(now, sih_mass, "SIH_MASS from the vehicle")
-        elif user_mass:
-            self._event(f"mass {self.loop.mass_kg:.3f} kg (from {origin})")
-        else:
-            self._event(f"mass {self.loop.mass_kg:.3f} kg from {origin}: the vehicle does not tell its mass; "
-                        "weigh it and set [vehicle] mass_kg, or the hand feels M and D scaled by the error")
 
     async def _free_yaw(self, integral_gain: float) -> None:
         """Yaw admittance on a vehicle whose yaw-rate loop integrates: a steady twist would be taken up by
@@ -152,6 +146,8 @@ class Runtime:
         self._drain_events()
         self.mocap.close()
         self.link.close()
+        if self.inputs is not None:
+            self.inputs.close()
         if self.log is not None:
             self.log.close()
 
