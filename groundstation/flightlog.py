@@ -51,6 +51,9 @@ COLUMNS = ("t_s,mode,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,xr_m,yr_m,zr_m,vxr_m_s,vyr
            "fx_n,fy_n,fz_n,f_norm_n,thrust_norm,p_rad_s,q_rad_s,r_rad_s,hover_thrust,nis,pose_age_s,"
            "armed,flight_mode,tick_latency_ms").split(",")
 TEXT_COLUMNS = ("mode", "flight_mode")
+# where the loop's log_values hold the reference and f̂ (world NED): what the replay records
+REFERENCE_VALUES = slice(COLUMNS.index("xr_m"), COLUMNS.index("xr_m") + 3)
+FORCE_VALUES = slice(COLUMNS.index("fx_n"), COLUMNS.index("fx_n") + 3)
 # one %-format per row: 2.6x faster than formatting value by value (a flush of 100 rows 1.9 → 0.7 ms)
 ROW_FORMAT = ",".join("%.4f" if c == "t_s" else "%s" if c in TEXT_COLUMNS else "%.6g" for c in COLUMNS)
 # a flush stops the loop while it formats, and with a fleet every vehicle flushes: four small

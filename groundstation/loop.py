@@ -447,7 +447,7 @@ class ControlLoop:
                 self._braking = not self._springing_back
                 self._set_mode(now_s, Mode.POSITION, f"position: |f| = {norm:.2f} N")
             self._speculate(now_s, listening and self.switching.counting_entry)
-            desired = self._desired_now = self.desired(now_s)
+            desired = self._desired_now = self._desired(now_s)
             if self.mode == Mode.INTERACTION or self._speculating:
                 self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), desired)
             elif self._springing_back:  # K > 0: eq. (3) with nobody pushing brings it back onto Λd
@@ -512,7 +512,7 @@ class ControlLoop:
 
     def _return_to_hold(self, now_s: float) -> None:
         """Take the reference's offset from Λd back to zero (a minimum-jerk move of the offset)."""
-        a, d = self.admittance, self.desired(now_s)
+        a, d = self.admittance, self._desired(now_s)
         self._braking = False
         self._return = MinJerkMove(now_s, a.position_ned_m - d.position_ned_m, np.zeros(3), self._yaw,
                                    a.velocity_ned_m_s - d.velocity_ned_m_s, a.accel_ned_m_s2 - d.accel_ned_m_s2)
@@ -521,7 +521,7 @@ class ControlLoop:
         yaw = self._yaw_admittance
         return yaw.rate_rad_s if yaw is not None and self.mode in (Mode.POSITION, Mode.INTERACTION) else 0.0
 
-    def desired(self, now_s: float) -> Reference:
+    def _desired(self, now_s: float) -> Reference:
         """Λd now (world NED): the hold point, plus the desired trajectory once it has started."""
         if self._trajectory_t0 is None:
             return Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw)

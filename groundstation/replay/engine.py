@@ -6,7 +6,7 @@ vehicle was sent, given what a tick decided): here it answers each tick with the
 recorded tick sent. With the recorded config that is the command the loop decides anyway, and
 the replay reproduces the flight's f̂ and reference exactly (tests/replay: to 1e-9, in fact 0).
 
-Live changes the flight made (retune, set_admittance_params, set_switching_params) are replayed
+Live changes the flight made (retune) are replayed
 too, except for the keys the replay overrides (`pinned`): those keep the override throughout.
 """
 
@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation.config import Config
+from groundstation.flightlog import FORCE_VALUES, REFERENCE_VALUES
 from groundstation.loop import ControlLoop
 from groundstation.replay.inputlog import OUTCOME_RAISED, Call, Imu, Inputs, Tick
 from groundstation.replay.interface import input_methods
@@ -87,8 +88,8 @@ def replay(inputs: Inputs, cfg: Config, pinned: frozenset[str] = frozenset(), ke
             values = loop.log_values(record.now_s)
             t.append(values[0])
             modes.append(values[1])
-            refs.append(values[8:11])
-            forces.append(values[14:17])
+            refs.append(values[REFERENCE_VALUES])
+            forces.append(values[FORCE_VALUES])
             if keep_rows:
                 rows.append((values, record.vehicle.armed))
         elif kind is Imu:

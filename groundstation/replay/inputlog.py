@@ -33,6 +33,7 @@ import numpy as np
 
 from groundstation.config import Config
 from groundstation.estimation import ImuSample
+from groundstation.flightlog import FORCE_VALUES, REFERENCE_VALUES
 from groundstation.replay import codec
 from groundstation.types import Command, LandedState, Mode, Pose
 
@@ -95,7 +96,7 @@ class InputLogWriter:
                 rates = cmd.rates_frd_rad_s
                 head = (OUTCOME_SENT, cmd.t_s, cmd.thrust_norm,
                         *(rates.tolist() if isinstance(rates, np.ndarray) else rates))
-            self._parts.append(OUTPUTS.pack(b"O", *head, _MODE_INDEX[values[1]], *values[14:17], *values[8:11]))
+            self._parts.append(OUTPUTS.pack(b"O", *head, _MODE_INDEX[values[1]], *values[FORCE_VALUES], *values[REFERENCE_VALUES]))
         except (struct.error, TypeError, KeyError):
             self.call("outputs", (cmd, values), {})  # the reader reports it: no replay compares against it
 
@@ -317,11 +318,11 @@ class _Reader:
                 raise self.fail("step: expected (pose, now_s, vehicle)")
             self.pending = (self.index, *args)
         elif method == "outputs":
-            if self.pending is None or len(args) != 2 or not isinstance(args[1], tuple) or len(args[1]) < 17:
+            if self.pending is None or len(args) != 2 or not isinstance(args[1], tuple) or len(args[1]) <= FORCE_VALUES.stop:
                 raise self.fail("outputs: expected (command, log values) after a step")
             cmd, values = args
             self._answer(OUTCOME_NONE if cmd is None else OUTCOME_SENT, cmd, str(values[1]),
-                         tuple(values[14:17]), tuple(values[8:11]))
+                         tuple(values[FORCE_VALUES]), tuple(values[REFERENCE_VALUES]))
         elif method == "on_imu" and len(args) == 1 and isinstance(args[0], ImuSample):
             self.records.append(Imu(self.index, args[0]))
         else:

@@ -118,8 +118,8 @@ REPLAY_ERRORS = [
     ("wrong arguments", lambda r: r[:3] + [_call("set_mass", [0.1])] + r[3:], r"record 4: set_mass: missing a required argument"),
     ("unknown keyword", lambda r: r[:3] + [_call("set_admittance_enabled", [0.1, True], {"bogus": 1})] + r[3:],
      r"record 4: set_admittance_enabled: got an unexpected keyword argument 'bogus'"),
-    ("the loop raises", lambda r: r[:3] + [_call("set_switching_params", [0.1, 5])] + r[3:],
-     r"record 4 \(set_switching_params\): the replayed loop raised AttributeError: "),
+    ("the loop raises", lambda r: r[:3] + [_call("retune", [0.1, "admittance", 5])] + r[3:],
+     r"record 4 \(retune\): the replayed loop raised TypeError: "),
 ]
 
 

@@ -5,7 +5,6 @@ in it, so every kind of record is replayed."""
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -30,7 +29,7 @@ def flight(tmp_path_factory):
     ls.take_off_and_settle()
     ls.run_until(ls.clock.origin_s + 18.5)
     ls.loop.retune(ls.t_s, "admittance", {"damping_ns_per_m": [0.6, 0.6, 0.6]})
-    ls.loop.set_switching_params(ls.t_s, dataclasses.replace(cfg.switching, threshold_n=LATE_THRESHOLD_N))
+    ls.loop.retune(ls.t_s, "switching", {"threshold_n": LATE_THRESHOLD_N})
     ls.run_until(ls.t_s + 0.5)
     ls.loop.hold(ls.t_s)
     ls.run_until(ls.t_s + 0.5)
@@ -62,8 +61,7 @@ def test_every_kind_of_input_is_in_the_record(flight):
     kinds = {type(r).__name__ for r in inputs.records}
     calls = {r.method for r in inputs.records if type(r) is inputlog.Call}
     assert kinds == {"Call", "Tick", "Imu"} and inputs.truncated is None
-    assert {"__init__", "set_hover_thrust", "set_thrust_model", "takeoff", "retune", "set_switching_params",
-            "hold", "land"} <= calls
+    assert {"__init__", "set_hover_thrust", "set_thrust_model", "takeoff", "retune", "hold", "land"} <= calls
     assert sum(type(r) is inputlog.Tick for r in inputs.records) == len(ls.trace.t_s)
     assert inputs.config == ls.cfg
 
