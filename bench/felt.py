@@ -1,8 +1,8 @@
 """What the hand feels on each of the simulator's airframes: the paper's Fig. 4 pushes flown by the
 ground station (lockstep, against the simulator's physics and PX4-shaped firmware), felt M and D
-fitted from the truth, detection delays, false switches, the largest body-rate command at a switch,
-and what the ground station identified beside the airframe's true values. With and without the
-accelerometer, and with a 20 % wrong mass.
+fitted from the truth (as a mass-damper, and with its latency fitted apart), detection delays,
+false switches, the largest body-rate command at a switch, and what the ground station identified
+beside the airframe's true values. With and without the accelerometer, and with a 20 % wrong mass.
 
     python -m bench.felt [--out docs/felt_dynamics.md] [--airframes quad,small,heavy,iris]
 """
@@ -71,14 +71,15 @@ def row(f: dict) -> str:
     delays = ", ".join(n(d, "{:.2f}") for d in r["detect_delay_s"])
     rates = max(r["switch_max_body_rate_rad_s"] or [math.nan])
     return (f"| {f['airframe']} | {mass} | {'on' if f['imu'] else 'off'} | {n(r['apparent_mass_kg'])} | "
-            f"{n(r['apparent_damping_ns_per_m'])} | {delays} | {r['false_switches']} | {rates:.2f} | "
+            f"{n(r['apparent_damping_ns_per_m'])} | {n(r['impedance_mass_kg'])}, {n(r['impedance_damping_ns_per_m'])}, "
+            f"{n(r['felt_latency_s'], '{:.2f}')} | {delays} | {r['false_switches']} | {rates:.2f} | "
             f"{n(i['hover'])} ({t['hover']:.3f}) | {n(i['gain'], '{:.1f}')} ({t['gain']:.1f}) | "
             f"{n(i['drag_xy'])} ({t['drag_xy']:.3f}) |")
 
 
-HEADER = ("| airframe | mass kg | IMU | felt M (0.5) | felt D (0.5) | delays s (≤ 0.4) | false switches | "
+HEADER = ("| airframe | mass kg | IMU | felt M (0.5) | felt D (0.5) | M, D with the latency apart, latency s | delays s (≤ 0.4) | false switches | "
           "max body rate at a switch (rad/s) | hover identified (true) | thrust gain identified (true) m/s² per unit | "
-          "drag identified (true, rotor drag at hover) N·s/m |\n|---|---|---|---|---|---|---|---|---|---|---|")
+          "drag identified (true, rotor drag at hover) N·s/m |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def main(argv=None) -> int:
