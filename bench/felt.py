@@ -4,7 +4,7 @@ fitted from the truth (as a mass-damper, and with its latency fitted apart), det
 false switches, the largest body-rate command at a switch, and what the ground station identified
 beside the airframe's true values. With and without the accelerometer, and with a 20 % wrong mass.
 
-    python -m bench.felt [--out docs/felt_dynamics.md] [--airframes quad,small,heavy,iris]
+    python -m bench.felt [--out TABLE.md] [--airframes quad,small,heavy,iris]
 """
 
 from __future__ import annotations
