@@ -144,4 +144,4 @@ def test_the_chosen_airframe_flies_and_is_in_the_ready_line(client: MavClient, m
     proc = start("--mavlink", client.vehicle_url, "--mocap", mocap, "--airframe", "small", "--duration", "0.3")
     out, err = proc.communicate(timeout=15)
     assert (proc.returncode, err) == (0, "")
-    assert " body=quad1 airframe=small scenario=none" in out
+    assert " body=quad1 airframe=small mass_kg=0.25 inertia_kg_m2=0.00024,0.00026,0.00043 scenario=none" in out

@@ -124,7 +124,8 @@ def test_three_of_a_fleet_of_four_answer_on_their_ports_with_their_ids_bodies_an
         ready = proc.stdout.readline()
         assert re.fullmatch(
             rf"sim-vehicle ready: count=3 first=2 fleet=4 sysids=2-4 mavlink=udpout:127\.0\.0\.1:{base + 1}\(\+k-2\) "
-            rf"mocap=udp://127\.0\.0\.1:{mocap_port} bodies=quad2\.\.quad4 airframe=quad scenario=none natnet=udp://127\.0\.0\.1:\d+\n",
+            rf"mocap=udp://127\.0\.0\.1:{mocap_port} bodies=quad2\.\.quad4 airframe=quad mass_kg=1\.08 "
+            rf"inertia_kg_m2=0\.0118,0\.0124,0\.0221 scenario=none natnet=udp://127\.0\.0\.1:\d+\n",
             ready,
         ), ready
         stats = [json.loads(proc.stdout.readline()) for _ in range(3)]  # one object per vehicle
