@@ -100,6 +100,35 @@ class ImuParams:
 
 
 @dataclass(frozen=True)
+class MagParams:
+    """The magnetometer for PX4's HIL_SENSOR (sim_bridge.sensors.Magnetometer): gauss, per axis."""
+
+    field_ned_gauss: tuple[float, float, float] = _spec(-2.0, 2.0)  # the earth's field, world NED
+    bias_gauss: tuple[float, float, float] = _spec(-1.0, 1.0)  # hard-iron offset, body FRD
+    noise_gauss_per_sqrt_hz: float = _spec(0.0, 0.1)
+
+
+@dataclass(frozen=True)
+class BaroParams:
+    """The barometer for PX4's HIL_SENSOR (sim_bridge.sensors.Barometer): hPa."""
+
+    ground_altitude_amsl_m: float = _spec(-400.0, 8000.0)  # the floor (z = 0) above mean sea level
+    noise_hpa_per_sqrt_hz: float = _spec(0.0, 1.0)
+    drift_hpa_per_sqrt_s: float = _spec(0.0, 1.0)  # random walk of the pressure offset
+
+
+@dataclass(frozen=True)
+class HilParams:
+    """PX4 SITL flying this physics over its simulator_mavlink protocol (sim_bridge.hil)."""
+
+    imu_rate_hz: float = _spec(50.0, 1000.0)  # HIL_SENSOR rate = PX4's lockstep step; whole physics steps
+    mag_rate_hz: float = _spec(0.0, 1000.0, lo_open=True)
+    baro_rate_hz: float = _spec(0.0, 1000.0, lo_open=True)
+    gps_rate_hz: float = _spec(0.0, 100.0)  # HIL_GPS; 0 = off (a mocap lab has none)
+    lockstep_timeout_s: float = _spec(0.0, 10.0, lo_open=True)
+
+
+@dataclass(frozen=True)
 class MocapParams:
     """The simulated motion-capture stream (docs/sim_mocap_protocol.md)."""
 
@@ -208,6 +237,9 @@ class SimConfig:
 
     vehicle: VehicleParams
     imu: ImuParams
+    mag: MagParams
+    baro: BaroParams
+    hil: HilParams
     mocap: MocapParams
     mavlink: MavlinkParams
     telemetry: TelemetryParams
@@ -316,6 +348,16 @@ def _check_vehicle(v: VehicleParams) -> None:
         )
 
 
+def _check_hil(config: SimConfig) -> None:
+    """A lockstep step is whole physics steps (PX4's clock follows them exactly)."""
+    steps = config.vehicle.physics_rate_hz / config.hil.imu_rate_hz
+    if abs(steps - round(steps)) > 1e-9:
+        raise SimConfigError(
+            f"[hil] imu_rate_hz: must divide [vehicle] physics_rate_hz = {config.vehicle.physics_rate_hz:g}, "
+            f"got {config.hil.imu_rate_hz:g}"
+        )
+
+
 def load_config(
     user_path: str | Path | None = None, defaults_path: Path = DEFAULT_CONFIG_PATH, airframe: str | None = None
 ) -> SimConfig:
@@ -347,7 +389,9 @@ def load_config(
             values[f.name] = validate_value(section, f.name, table[f.name])
         sections[section] = cls(**values)
     _check_vehicle(sections["vehicle"])
-    return SimConfig(**sections)
+    config = SimConfig(**sections)
+    _check_hil(config)
+    return config
 
 
 def override(config: SimConfig, section: str, key: str, value: Any) -> SimConfig:
@@ -360,4 +404,5 @@ def override(config: SimConfig, section: str, key: str, value: Any) -> SimConfig
     checked = validate_value(section, key, value)
     config = dataclasses.replace(config, **{section: dataclasses.replace(getattr(config, section), **{key: checked})})
     _check_vehicle(config.vehicle)
+    _check_hil(config)
     return config

@@ -1,11 +1,11 @@
-"""Onboard sensor models: what the vehicle's IMU measures of the true state (body FRD, SI units).
+"""Onboard sensor models: what the vehicle's sensors measure of the true state (body FRD).
 
 `Triad` is one 3-axis sensor: truth + a constant bias + white noise of a given density, plus whatever
-disturbance the caller adds; `Imu` is a gyro and an accelerometer on the airframe, whose rotors shake
-them once per revolution. A sample stands for the average over its interval `dt_s`, so white noise
-of density N (unit/sqrt(Hz)) has the standard deviation N / sqrt(dt_s): a 1 kHz sample is noisier
-than a 50 Hz one, as PX4's integrated IMU data is. A magnetometer or barometer for PX4's
-HIL_SENSOR is another `Triad` (or a scalar reading of the same `NormalStream`) next to these.
+disturbance the caller adds; `Imu` is a gyro (rad/s) and an accelerometer (m/s^2) on the airframe,
+whose rotors shake them once per revolution. A sample stands for the average over its interval
+`dt_s`, so white noise of density N (unit/sqrt(Hz)) has the standard deviation N / sqrt(dt_s): a
+1 kHz sample is noisier than a 50 Hz one, as PX4's integrated IMU data is. `Magnetometer` (gauss)
+and `Barometer` (hPa, the ISA troposphere) complete what PX4's HIL_SENSOR carries (sim_bridge.hil).
 
 Pure and clock-injected; noise comes from numpy's generator in blocks, on plain floats, because the
 rate controller samples the gyro at hundreds of Hz for every simulated vehicle.
@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim_bridge.params import ImuParams
+from sim_bridge.params import BaroParams, ImuParams, MagParams
 
 NOISE_BLOCK = 3 * 512
 
@@ -103,3 +103,60 @@ class Imu:
         shake = self._shake(self.params.accel_vibration_m_s2, rotor_angle_rad, rotor_speed_rad_s)
         f = specific_force_frd_m_s2
         return self.accel.measure(f[0], f[1], f[2], dt_s, shake)
+
+
+class Magnetometer:
+    """The earth's field in the body (FRD, gauss): R^T B_ned + a hard-iron bias + white noise.
+
+    A constant world field (MagParams.field_ned_gauss): with zero declination, magnetic north is
+    the world's x, so a heading from this agrees with the mocap frame's yaw.
+    """
+
+    def __init__(self, params: MagParams, normals: NormalStream) -> None:
+        self.field_ned_gauss = tuple(float(v) for v in params.field_ned_gauss)
+        self._triad = Triad(params.bias_gauss, params.noise_gauss_per_sqrt_hz, normals)
+
+    def read(self, r_frd_to_ned: Sequence[float], dt_s: float) -> tuple[float, float, float]:
+        """One reading (FRD, gauss) at the attitude R (body FRD -> world NED, 9 floats row-major)."""
+        r = r_frd_to_ned
+        bn, be, bd = self.field_ned_gauss
+        return self._triad.measure(
+            r[0] * bn + r[3] * be + r[6] * bd, r[1] * bn + r[4] * be + r[7] * bd, r[2] * bn + r[5] * be + r[8] * bd, dt_s
+        )
+
+
+# The ISA troposphere, as PX4 turns pressure back into altitude (SENS_BARO_QNH 1013.25 hPa).
+SEA_LEVEL_HPA = 1013.25
+SEA_LEVEL_K = 288.15
+LAPSE_K_PER_M = 0.0065
+ISA_EXPONENT = 5.25588  # g M / (R L)
+KELVIN_TO_CELSIUS = -273.15
+
+
+def isa_pressure_hpa(altitude_amsl_m: float) -> float:
+    return SEA_LEVEL_HPA * (1.0 - LAPSE_K_PER_M * altitude_amsl_m / SEA_LEVEL_K) ** ISA_EXPONENT
+
+
+def isa_altitude_m(pressure_hpa: float) -> float:
+    return SEA_LEVEL_K / LAPSE_K_PER_M * (1.0 - (pressure_hpa / SEA_LEVEL_HPA) ** (1.0 / ISA_EXPONENT))
+
+
+class Barometer:
+    """Static pressure (hPa) at an altitude: the ISA troposphere + white noise + a slow drift (a
+    random walk of the offset, as a real sensor's with temperature), and the ISA temperature."""
+
+    def __init__(self, params: BaroParams, normals: NormalStream) -> None:
+        self.params = params
+        self._normals = normals
+        self.drift_hpa = 0.0
+
+    def read(self, height_m: float, dt_s: float) -> tuple[float, float, float]:
+        """(abs_pressure hPa, pressure_alt m AMSL, temperature degC) at `height_m` above the floor,
+        averaged over dt_s."""
+        p = self.params
+        n_noise, n_drift, _ = self._normals.three()
+        self.drift_hpa += p.drift_hpa_per_sqrt_s * math.sqrt(dt_s) * n_drift
+        altitude_m = p.ground_altitude_amsl_m + height_m
+        pressure_hpa = isa_pressure_hpa(altitude_m) + self.drift_hpa + p.noise_hpa_per_sqrt_hz / math.sqrt(dt_s) * n_noise
+        temperature_degc = SEA_LEVEL_K - LAPSE_K_PER_M * altitude_m + KELVIN_TO_CELSIUS
+        return pressure_hpa, isa_altitude_m(pressure_hpa), temperature_degc

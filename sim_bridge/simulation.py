@@ -12,7 +12,8 @@ body's fixed steps. Two ways to fly the same airframe, scenario, mocap and truth
   motor outputs 0..1 in PX4's motor order (the airframe's rotor order; `iris` is airframe 10016's),
   `armed` = its `mode` has MAV_MODE_FLAG_SAFETY_ARMED (disarmed: the ESCs stop the motors); they
   hold until the next call. `read_imu(dt_s)` samples the IMU (gyro rad/s and accelerometer m/s^2,
-  body FRD, with the airframe's bias, noise and vibration) for HIL_SENSOR; the rigid body's truth
+  body FRD, with the airframe's bias, noise and vibration), `read_mag(dt_s)` the magnetometer
+  (gauss, FRD) and `read_baro(dt_s)` the barometer (hPa, m AMSL, degC) for HIL_SENSOR; the rigid body's truth
   (`quad`: position, velocity, attitude, rates) is there for HIL_GPS / HIL_STATE_QUATERNION. Set
   `custom_mode` and `landed_state` from PX4's HEARTBEAT / EXTENDED_SYS_STATE for the truth log;
   the scenario's "takeoff" time reference follows `armed`. No autopilot model runs: PX4 is it.
@@ -40,7 +41,7 @@ from sim_bridge.flight_controller import FIRMWARE_PARAMS, Multicopter
 from sim_bridge.mocap import MocapFrame, MocapModel
 from sim_bridge.params import SimConfig
 from sim_bridge.scenario import Scenario, ScenarioClock
-from sim_bridge.sensors import Imu
+from sim_bridge.sensors import Barometer, Imu, Magnetometer, NormalStream
 
 TRUTH_PERIOD_S = 0.01
 # PX4 integrates the IMU over 1 / IMU_INTEG_RATE (200 Hz) before publishing it (HIGHRES_IMU).
@@ -331,6 +332,9 @@ class HilSimulation(_World):
         quad = Quadrotor(config.vehicle, position_ned_m=spawn_ned_m)
         imu = Imu(config.imu, config.vehicle.rotor_max_speed_rad_s)
         super().__init__(config, quad, imu, scenario, truth_sink, mocap_sink, spawn_ned_m, scenario_delay_s)
+        # their own noise streams (keys 2, 3 after the IMU's gyro and accelerometer)
+        self.mag = Magnetometer(config.mag, NormalStream(config.imu.seed, 2))
+        self.baro = Barometer(config.baro, NormalStream(config.imu.seed, 3))
         self.armed = False
         self.custom_mode = 0  # PX4's, for the truth log (HEARTBEAT.custom_mode)
         self.landed_state = 0  # PX4's MAV_LANDED_STATE, for the truth log
@@ -346,6 +350,14 @@ class HilSimulation(_World):
         quad = self.quad
         gyro = self.imu.read_gyro(quad._w, quad.rotor_angle_rad, quad.mean_rotor_speed_rad_s, dt_s)
         return gyro, self.read_accel(dt_s)
+
+    def read_mag(self, dt_s: float) -> tuple[float, float, float]:
+        """The magnetometer (body FRD, gauss), averaged over dt_s."""
+        return self.mag.read(self.quad._r, dt_s)
+
+    def read_baro(self, dt_s: float) -> tuple[float, float, float]:
+        """The barometer: (abs_pressure hPa, pressure_alt m AMSL, temperature degC), averaged over dt_s."""
+        return self.baro.read(-self.quad._p[2], dt_s)
 
     def step(self) -> None:
         self._apply_external(self.armed)

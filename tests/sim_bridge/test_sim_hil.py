@@ -8,6 +8,7 @@ import pytest
 from sim_bridge.dynamics import GRAVITY_M_S2, hover_signal
 from sim_bridge.params import load_config
 from sim_bridge.scenario import Scenario
+from sim_bridge.sensors import isa_pressure_hpa
 from sim_bridge.simulation import TRUTH_COLUMNS, HilSimulation
 
 
@@ -61,3 +62,20 @@ def test_the_scenario_follows_pxs_armed_state_and_the_hand_pushes() -> None:
     sim.custom_mode, sim.landed_state = 0x00060000, 2  # copied from PX4's HEARTBEAT / EXTENDED_SYS_STATE
     row = dict(zip(TRUTH_COLUMNS, sim.truth_row()))
     assert (row["custom_mode"], row["landed_state"], row["fy_n"]) == (0x00060000, 2, 2.0)
+
+
+def test_the_magnetometer_and_barometer_for_hil_sensor_follow_the_attitude_and_the_height() -> None:
+    config = load_config(airframe="iris")
+    sim = HilSimulation(config, spawn_ned_m=(0.0, 0.0, -5.0))
+    sim.set_actuator_controls([hover_signal(config.vehicle)] * 4, armed=True)
+    sim.advance_to(0.5)
+    mags = np.array([sim.read_mag(0.01) for _ in range(2000)])
+    assert mags.mean(axis=0) == pytest.approx(config.mag.field_ned_gauss, abs=2e-4)  # level, nose north
+    pressure, altitude, _ = np.array([sim.read_baro(0.02) for _ in range(2000)]).mean(axis=0)
+    assert altitude == pytest.approx(config.baro.ground_altitude_amsl_m + 5.0, abs=0.1)
+    assert pressure == pytest.approx(isa_pressure_hpa(config.baro.ground_altitude_amsl_m + 5.0), abs=0.01)
+    # their noise streams are their own: reading them leaves the IMU's untouched
+    a, b = HilSimulation(config), HilSimulation(config)
+    b.read_mag(0.01)
+    b.read_baro(0.02)
+    assert a.read_imu(0.004) == b.read_imu(0.004)

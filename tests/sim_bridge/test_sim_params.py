@@ -59,6 +59,10 @@ def test_rules_across_keys(tmp_path: Path) -> None:
         load_config(write(tmp_path, "[vehicle]\nrotor_idle_speed_rad_s = 990.0\n"))
     with pytest.raises(SimConfigError, match=r"^\[vehicle\] rotor_idle_speed_rad_s: must be below"):
         override(load_config(), "vehicle", "rotor_max_speed_rad_s", 100.0)
+    # a lockstep step for PX4 SITL is a whole number of physics steps
+    with pytest.raises(SimConfigError, match=r"^\[hil\] imu_rate_hz: must divide \[vehicle\] physics_rate_hz = 1000, got 300$"):
+        override(load_config(), "hil", "imu_rate_hz", 300.0)
+    assert override(load_config(), "hil", "imu_rate_hz", 500.0).hil.imu_rate_hz == 500.0
 
 
 @pytest.mark.parametrize(

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from sim_bridge.dynamics import GRAVITY_M_S2
-from sim_bridge.params import ImuParams, load_config
-from sim_bridge.sensors import Imu
+from scipy.spatial.transform import Rotation
+
+from sim_bridge.params import BaroParams, ImuParams, MagParams, load_config
+from sim_bridge.sensors import Barometer, Imu, Magnetometer, NormalStream, isa_altitude_m, isa_pressure_hpa
 
 QUIET = dict(gyro_vibration_rad_s=(0.0, 0.0, 0.0), accel_vibration_m_s2=(0.0, 0.0, 0.0))
 
@@ -59,3 +61,44 @@ def test_the_gyro_noise_does_not_depend_on_how_often_the_accelerometer_is_read()
             b.read_accel((0.0, 0.0, -GRAVITY_M_S2), 0.0, 0.0, 0.005)
         gyro_b.append(b.read_gyro((0.1, 0.0, 0.0), 0.0, 0.0, 0.0025))
     assert gyro_a == gyro_b
+
+
+def test_the_magnetometer_reads_the_world_field_in_the_body_frame_with_its_bias_and_noise() -> None:
+    params = MagParams(field_ned_gauss=(0.215, 0.0, 0.429), bias_gauss=(0.01, -0.02, 0.0), noise_gauss_per_sqrt_hz=0.0004)
+    mag = Magnetometer(params, NormalStream(7, 2))
+    level = np.array([mag.read(np.eye(3).ravel().tolist(), 0.01) for _ in range(20000)])
+    assert level.mean(axis=0) == pytest.approx([0.225, -0.02, 0.429], abs=2e-4)
+    assert level.std(axis=0) == pytest.approx([0.0004 / math.sqrt(0.01)] * 3, rel=0.03)
+    # yawed 90 deg right (nose east): magnetic north is on the body's left, -y FRD
+    east = Rotation.from_euler("z", 90.0, degrees=True).as_matrix().ravel().tolist()
+    quiet = Magnetometer(MagParams(params.field_ned_gauss, (0.0, 0.0, 0.0), 0.0), NormalStream(7, 2))
+    assert quiet.read(east, 0.01) == pytest.approx((0.0, -0.215, 0.429), abs=1e-12)
+    # with zero declination the field's horizontal part gives the true heading
+    for yaw_deg in (-150.0, -30.0, 10.0, 95.0):
+        r = Rotation.from_euler("z", yaw_deg, degrees=True)
+        bx, by, _ = quiet.read(r.as_matrix().ravel().tolist(), 0.01)
+        assert math.degrees(math.atan2(-by, bx)) == pytest.approx(yaw_deg, abs=1e-9)
+
+
+def test_the_barometer_gives_the_isa_pressure_of_its_altitude_with_noise_and_a_slow_drift() -> None:
+    assert isa_pressure_hpa(0.0) == pytest.approx(1013.25)
+    assert isa_pressure_hpa(488.0) == pytest.approx(955.98, abs=0.01)  # the ISA table: 954.61 at 500 m, +0.114 per m below
+    assert isa_altitude_m(isa_pressure_hpa(1234.5)) == pytest.approx(1234.5, abs=1e-6)
+    baro = Barometer(BaroParams(488.0, 0.0016, 0.0), NormalStream(7, 3))
+    ground = np.array([baro.read(0.0, 0.02) for _ in range(20000)])
+    assert ground[:, 0].mean() == pytest.approx(isa_pressure_hpa(488.0), abs=1e-3)
+    assert ground[:, 0].std() == pytest.approx(0.0016 / math.sqrt(0.02), rel=0.03)  # 0.0113 hPa: ~0.1 m
+    assert ground[:, 1].std() == pytest.approx(0.1, rel=0.1)  # pressure_alt, m
+    assert ground[0, 2] == pytest.approx(15.0 - 0.0065 * 488.0)  # ISA temperature, degC
+    one_metre_up = Barometer(BaroParams(488.0, 0.0, 0.0), NormalStream(7, 3)).read(1.0, 0.02)
+    rho_kg_m3 = isa_pressure_hpa(488.0) * 100.0 / (287.05 * (288.15 - 0.0065 * 488.0))  # p / (R T), dry air
+    assert one_metre_up[0] - isa_pressure_hpa(488.0) == pytest.approx(-rho_kg_m3 * GRAVITY_M_S2 / 100.0, rel=1e-3)
+    assert one_metre_up[1] == pytest.approx(489.0, abs=1e-6)
+    # the drift: a random walk of the offset, sigma = density * sqrt(t), the same for every sample rate
+    ends = []
+    for seed in range(200):
+        drifting = Barometer(BaroParams(488.0, 0.0, 0.002), NormalStream(seed, 3))
+        for _ in range(3000):  # 60 s at 50 Hz
+            drifting.read(0.0, 0.02)
+        ends.append(drifting.drift_hpa)
+    assert np.std(ends) == pytest.approx(0.002 * math.sqrt(60.0), rel=0.15)
