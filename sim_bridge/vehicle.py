@@ -96,7 +96,7 @@ _RX = FastDecoder([mavlink.MAVLink_set_attitude_target_message, mavlink.MAVLink_
 MAVLINK_VERSION_BYTE = 3  # HEARTBEAT.mavlink_version as pymavlink fills it in
 
 
-def _parse_hand_datagram(data: bytes) -> tuple[float, float, float] | None:
+def parse_hand_datagram(data: bytes) -> tuple[float, float, float] | None:
     """The force of one hand datagram (`<3d`, world NED, N), or None when it is malformed."""
     if len(data) != HAND_DATAGRAM.size:
         return None
@@ -314,7 +314,7 @@ class SimVehicle:
             except OSError:
                 self.stats["hand_bad_packets"] += 1
                 return
-            force = _parse_hand_datagram(data)
+            force = parse_hand_datagram(data)
             if force is None:
                 self.stats["hand_bad_packets"] += 1
                 continue
