@@ -166,8 +166,8 @@ async def test_once_px4_answers_the_simulation_advances_only_in_lockstep_with_it
         start = time.monotonic()
         while time.monotonic() - start < 0.4:
             arrival, last = await px4.next()
-            if arrival - start > 0.1:
-                assert last.time_usec * 1e-6 == pytest.approx(arrival - hil.mono0_s, abs=0.004)
+            if arrival - start > 0.1:  # caught up: sent at its instant on the wall clock, never early
+                assert 0.0 <= arrival - (hil.mono0_s + last.time_usec * 1e-6) < 0.015
         assert hil.stats["lockstep_timeouts"] == 0
     finally:
         await px4.close()
