@@ -3,8 +3,12 @@
 `Px4Sitl` is an async context manager: entering starts `bin/px4` in a fresh working folder with an
 instance number free on this machine, the airframe's environment and the parameters as
 `PX4_PARAM_<NAME>=value` (BENCH_PARAMS, FAILSAFE_PARAMS, then the caller's), its console output
-in `px4.log` there, and returns once PX4 printed "Ready for takeoff!"; leaving stops it (SIGTERM to its process group, SIGKILL after
-`stop_timeout_s`). An atexit hook and PR_SET_PDEATHSIG stop it as well when the caller forgets
+in `px4.log` there, and returns once PX4 is ready (SIH: "Ready for takeoff!"; an airframe flown by
+an external simulator: its startup script done, see `Airframe.ready_text`); leaving stops it
+(the `before_stop` callbacks, then SIGTERM to its process group, SIGKILL after `stop_timeout_s`).
+An external simulator must listen on TCP 4560+N before PX4 starts: `reserve()` picks the instance
+first. For such an airframe PX4 also gets a status link to 127.0.0.1:19410+N (CURRENT_MODE,
+EXTENDED_SYS_STATE, HEARTBEAT), as SIH has its display link there. An atexit hook and PR_SET_PDEATHSIG stop it as well when the caller forgets
 or dies, so a test or a Ctrl-C never leaves a PX4 running. Ports follow from the instance N
 (`Px4Ports`, PX4's `etc/init.d-posix/px4-rc.mavlink`). Nothing here depends on groundstation/.
 """
@@ -31,6 +35,9 @@ from pathlib import Path
 BUILD_ENV = "PX4_BUILD_DIR"
 LOG_NAME = "px4.log"
 READY_TEXT = "Ready for takeoff!"  # commander, once it could arm for a take-off (SITL builds only)
+# rcS's end (its last lines run after the first HIL_SENSOR, which it blocks on). Not "Ready for
+# takeoff!": in a mocap lab that needs a position, which the ground station's ODOMETRY gives later.
+STARTUP_DONE_TEXT = "Startup script returned successfully"
 MAX_INSTANCE = 9  # from 10 on, PX4 sends every offboard link to the same port 14549
 PX4_LOCK = "/tmp/px4_lock-{n}"  # PX4's own lock (platforms/posix/src/px4/common/main.cpp), held while it runs
 LAUNCH_LOCK = "/tmp/px4-sitl-launcher-{n}.lock"  # ours: two launchers never pick the same instance
@@ -43,6 +50,9 @@ BENCH_PARAMS: dict[str, float] = {
     "COM_ARM_WO_GPS": 2, "COM_RC_IN_MODE": 4, "COM_RCL_EXCEPT": 4, "NAV_RCL_ACT": 0, "NAV_DLL_ACT": 0,
     "CBRK_SUPPLY_CHK": 894281, "COM_ARM_CHK_ESCS": 0,
 }
+# A motion-capture lab: no GNSS; EKF2 fuses the ground station's ODOMETRY (EKF2_EV_CTRL 15: position,
+# velocity, yaw, and height, with vision the height reference EKF2_HGT_REF 3).
+MOCAP_LAB_PARAMS: dict[str, float] = {"SYS_HAS_GPS": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 15, "EKF2_HGT_REF": 3}
 # Offboard loss lands (4), as the ground station's link-loss failsafe expects. PX4's default (0,
 # position mode) needs RC and otherwise falls back to NAV_RCL_ACT, which the bench set disables:
 # the action is then none, PX4 stays in OFFBOARD on its last body-rate setpoint and SIH tumbled
@@ -64,6 +74,10 @@ class Airframe:
     @property
     def is_sih(self) -> bool:
         return self.simulator == "sihsim"
+
+    @property
+    def ready_text(self) -> str:
+        return READY_TEXT if self.is_sih else STARTUP_DONE_TEXT
 
     def environment(self) -> dict[str, str]:
         env = {"PX4_SIM_MODEL": self.sim_model, "PX4_SYS_AUTOSTART": str(self.autostart)}
@@ -116,7 +130,8 @@ class Px4Ports:
 
     @property
     def display_udp(self) -> int:
-        """19410+N, SIH only: HIL_STATE_QUATERNION (ground truth) and HIL_ACTUATOR_CONTROLS."""
+        """19410+N: SIH's display link (HIL_STATE_QUATERNION, HIL_ACTUATOR_CONTROLS), or with an
+        external simulator the status link (CURRENT_MODE, EXTENDED_SYS_STATE)."""
         return 19410 + self.instance
 
     @property
@@ -190,8 +205,18 @@ def _udp_quiet(ports: tuple[int, ...], listen_s: float = QUIET_LISTEN_S) -> bool
             s.close()
 
 
-def _reserve(n: int) -> int | None:
-    """Our launch lock on instance n (an fd, held until PX4 is stopped), or None if n is taken."""
+def _tcp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _reserve(n: int, simulator_tcp: bool = False) -> int | None:
+    """Our launch lock on instance n (an fd, held until PX4 is stopped), or None if n is taken
+    (with `simulator_tcp`, also when another simulator listens on its TCP 4560+n)."""
     fd = os.open(LAUNCH_LOCK.format(n=n), os.O_RDWR | os.O_CREAT, 0o666)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -200,6 +225,7 @@ def _reserve(n: int) -> int | None:
         return None
     ports = Px4Ports(n)
     if _px4_lock_held(n) or not all(_udp_free(p) for p in ports.udp_ports_used()) \
+            or (simulator_tcp and not _tcp_free(ports.simulator_tcp)) \
             or not _udp_quiet((ports.offboard_udp, ports.display_udp)):
         os.close(fd)  # a PX4 started by hand, someone listening on its ports or sending to them
         return None
@@ -230,7 +256,8 @@ class Px4Sitl:
     def __init__(self, build: str | os.PathLike | None = None, frame: Airframe | str = "sih",
                  params: dict[str, float | int | str] | None = None, instance: int | None = None,
                  workdir: str | os.PathLike | None = None, ready_timeout_s: float = 60.0,
-                 stop_timeout_s: float = 5.0, speed_factor: float | None = None):
+                 stop_timeout_s: float = 5.0, speed_factor: float | None = None,
+                 before_stop: list | None = None):
         self.build = find_build(build)
         self.airframe = airframe(frame) if isinstance(frame, str) else frame
         self.params = {**BENCH_PARAMS, **FAILSAFE_PARAMS, **(params or {})}
@@ -242,6 +269,8 @@ class Px4Sitl:
         self.stop_timeout_s = stop_timeout_s
         # PX4_SIM_SPEED_FACTOR: SIH's wall-clock interval per 4 ms step is 4 ms / factor (sih.cpp)
         self.speed_factor = speed_factor
+        # called (no arguments) before PX4 gets its SIGTERM: a lockstep simulator must keep its clock going
+        self.before_stop = list(before_stop or [])
         self.ports: Px4Ports | None = None
         self.workdir: Path | None = None
         self.proc: subprocess.Popen | None = None
@@ -253,9 +282,16 @@ class Px4Sitl:
         return self.workdir / LOG_NAME
 
     # ---- start ------------------------------------------------------------------------------
+    def reserve(self) -> Px4Ports:
+        """Pick a free instance (and hold it) without starting PX4: its ports, for a simulator that
+        must listen before PX4 starts."""
+        if self.ports is None:
+            self._pick_instance()
+        return self.ports
+
     def start(self) -> None:
         """Spawn PX4 (returns at once; `wait_ready` waits for it)."""
-        self._pick_instance()
+        self.reserve()
         if self._own_workdir:
             self.workdir = Path(tempfile.mkdtemp(prefix=f"px4-sitl-{self.ports.instance}-"))
         else:
@@ -283,7 +319,7 @@ class Px4Sitl:
         for n in candidates:
             if not 0 <= n <= MAX_INSTANCE:
                 raise Px4Error(f"PX4 instance {n}: expected 0..{MAX_INSTANCE}")
-            fd = _reserve(n)
+            fd = _reserve(n, simulator_tcp=not self.airframe.is_sih)
             if fd is not None:
                 self._lock_fd, self.ports = fd, Px4Ports(n)
                 return
@@ -296,9 +332,11 @@ class Px4Sitl:
         problem = None
         while problem is None:
             text = self.log_text()
-            if READY_TEXT in text:
+            if self.airframe.ready_text in text:
                 unknown = [name for name in self.params if f"Parameter {name} not found" in text]
                 if not unknown:
+                    if not self.airframe.is_sih:
+                        await self._start_status_link()
                     return
                 problem = f"PX4 has no parameter {', '.join(unknown)}"
             elif self.proc.poll() is not None:
@@ -311,6 +349,21 @@ class Px4Sitl:
                 await asyncio.sleep(0.1)
         self._failed = True  # its working folder stays, for the log
         raise Px4Error(f"{problem} (log {self.log_path})")
+
+    async def _start_status_link(self) -> None:
+        """PX4's mode and landed state to 127.0.0.1:19410+N (for the truth log), with PX4's own
+        client commands (`px4-mavlink --instance N`, the shell rcS runs them in)."""
+        p = self.ports
+        local, remote = str(p.display_local_udp), str(p.display_udp)
+        client = [str(self.build / "bin" / "px4-mavlink"), "--instance", str(p.instance)]
+        for args in (["start", "-u", local, "-r", "100000", "-m", "custom", "-o", remote],
+                     ["stream", "-u", local, "-s", "CURRENT_MODE", "-r", "50"],
+                     ["stream", "-u", local, "-s", "EXTENDED_SYS_STATE", "-r", "10"]):
+            proc = await asyncio.create_subprocess_exec(*client, *args, cwd=self.workdir, stdout=self._log,
+                                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+            if await proc.wait() != 0:
+                self._failed = True
+                raise Px4Error(f"px4-mavlink {' '.join(args)} failed (log {self.log_path})")
 
     def log_text(self) -> str:
         return self.log_path.read_text(errors="replace") if self.workdir is not None and self.log_path.exists() else ""
@@ -337,6 +390,8 @@ class Px4Sitl:
         if self.proc is None:
             return None
         if self.proc.poll() is None:
+            for callback in self.before_stop:
+                callback()
             self._signal(signal.SIGTERM)
             deadline = time.monotonic() + self.stop_timeout_s
             while self.proc.poll() is None and time.monotonic() < deadline:
