@@ -70,12 +70,15 @@ def _parser() -> argparse.ArgumentParser:
     fleet.add_argument("--scenario-on", metavar="LIST", help="apply --scenario only to these vehicle numbers (comma-separated)")
     fleet.add_argument("--stagger", type=float, default=0.0, metavar="S", help="run vehicle k's scenario (k-1)*S seconds later")
     parser.add_argument("--mocap-rate", type=float, metavar="HZ", help="mocap frames per second (overrides [mocap] rate_hz)")
-    px4 = parser.add_argument_group("PX4 SITL as the vehicle instead (docs/px4.md)")
+    px4 = parser.add_argument_group(
+        "PX4 SITL as the vehicle instead (docs/px4.md): SIH's own physics, or with --airframe this simulator's, "
+        "which PX4 flies as its HIL simulator (with --scenario, --mocap, --hand, --truth-log, --config)")
     px4.add_argument(
         "--px4", nargs="?", const="", metavar="DIR",
         help="run PX4 SITL from this build folder (PX4-Autopilot/build/px4_sitl_default; without DIR: $PX4_BUILD_DIR)",
     )  # fmt: skip
-    px4.add_argument("--px4-airframe", metavar="NAME", help="PX4's airframe: sih (default), none_iris, or MODEL:AUTOSTART[:SIMULATOR]")
+    px4.add_argument("--px4-airframe", metavar="NAME",
+                     help="PX4's airframe: sih (default), none_iris (default with --airframe), or MODEL:AUTOSTART[:SIMULATOR]")
     px4.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE", help="a PX4 parameter (repeatable)")
     px4.add_argument("--px4-instance", type=int, metavar="N", help="PX4 instance number 0..9 (default: the first free one)")
     px4.add_argument("--px4-workdir", metavar="DIR", help="PX4's working folder, kept (default: a temporary one, removed)")
@@ -263,20 +266,26 @@ def _run_px4(args: argparse.Namespace) -> int:
     from sim_bridge.px4_sitl import Px4Error
 
     opts = px4_run.Px4RunOptions(
-        build=args.px4, airframe=args.px4_airframe or "sih", params=px4_run.parse_params(args.px4_param),
-        instance=args.px4_instance,
-        workdir=args.px4_workdir, truth_log=args.truth_log, duration_s=args.duration, sysid=args.sysid or 1,
-        speed_factor=args.px4_speed,
+        build=args.px4, airframe=args.px4_airframe, params=px4_run.parse_params(args.px4_param),
+        instance=args.px4_instance, workdir=args.px4_workdir, truth_log=args.truth_log, duration_s=args.duration,
+        sysid=args.sysid or 1, speed_factor=args.px4_speed, sim_airframe=args.airframe, sim_config=args.config,
+        scenario=args.scenario, mocap=args.mocap, mocap_rate_hz=args.mocap_rate, hand=args.hand,
     )  # fmt: skip
-    px4 = px4_run.prepare(opts)  # a Px4Error up to here is a bad option (exit 2); from here a failed start (1)
     try:
-        return asyncio.run(px4_run.run(px4, opts))
+        if args.hand is not None:
+            _check_address("--hand", args.hand)
+        prepared = px4_run.prepare(opts)  # a bad option up to here (exit 2); from here a failed start (1)
+    except (SimConfigError, ScenarioError) as e:
+        print(f"sim-vehicle: error: {e}", file=sys.stderr)
+        return EXIT_CONFIG_ERROR
+    try:
+        return asyncio.run(px4_run.run(prepared, opts))
     except Px4Error as e:
         print(f"sim-vehicle: error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:  # a Ctrl-C before the signal handlers were installed (PX4 is stopped by then)
         return 0
-    except OSError as e:  # e.g. a --truth-log path that cannot be written
+    except OSError as e:  # e.g. a --truth-log path that cannot be written, the simulator's port taken
         print(f"sim-vehicle: error: {e}", file=sys.stderr)
         return 1
 

@@ -4,13 +4,14 @@ option is one line and exit 2, before anything starts (the real PX4 runs are tes
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from sim_bridge.px4_sitl import AIRFRAMES, Px4Error, Px4Ports, airframe, find_build
+from sim_bridge.px4_sitl import AIRFRAMES, Px4Error, Px4Ports, Px4Sitl, airframe, find_build
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -49,6 +50,17 @@ def fake_build(root: Path) -> Path:
     (["--px4", "/nonexistent/px4", "--px4-param", "COM_OF_LOSS_T"], None, "expected NAME=VALUE"),
     (["--px4", "/nonexistent/px4", "--px4-airframe", "nope"], None, "airframe 'nope': expected one of sih, none_iris"),
     (["--px4", "/nonexistent/px4", "--px4-speed", "0"], None, "expected a factor > 0"),
+    # --airframe: PX4 flies the built-in simulator's physics (sim_bridge.hil)
+    (["--px4", "/nonexistent/px4", "--airframe", "iris", "--scenario", "fig4"], None,
+     "PX4 build folder /nonexistent/px4 does not exist"),
+    (["--px4", "/nonexistent/px4", "--airframe", "iris", "--px4-airframe", "sih"], None, "SIH flies its own physics"),
+    (["--px4", "/nonexistent/px4", "--airframe", "iris", "--px4-speed", "2"], None, "the HIL simulator's clock is the wall clock"),
+    (["--px4", "/nonexistent/px4", "--airframe", "nope"], None, "[vehicle] airframe: no such airframe 'nope'"),
+    (["--px4", "/nonexistent/px4", "--airframe", "iris", "--scenario", "nope"], None, "nope"),
+    (["--px4", "/nonexistent/px4", "--airframe", "iris", "--hand", "nowhere"], None, "--hand 'nowhere': expected HOST:PORT"),
+    (["--px4", "/nonexistent/px4", "--airframe", "iris", "--mavlink", "udpout:127.0.0.1:14540"], None,
+     "--mavlink is an option of the built-in simulator"),
+    (["--px4", "/nonexistent/px4", "--airframe", "iris", "--count", "2"], None, "with --px4, PX4 SITL is the vehicle"),
 ])
 def test_sim_vehicle_px4_errors_are_one_line(argv, env_build, text):
     one_line_error(run("-m", "sim_bridge.cli", *argv, env_build=env_build), "sim-vehicle", text)
@@ -83,9 +95,26 @@ def test_airframes_and_ports():
     assert airframe("sih").environment() == {"PX4_SIM_MODEL": "sihsim_quadx", "PX4_SYS_AUTOSTART": "10040",
                                              "PX4_SIMULATOR": "sihsim"}
     assert airframe("none_iris").environment() == {"PX4_SIM_MODEL": "none_iris", "PX4_SYS_AUTOSTART": "10016"}
+    # SIH is ready to take off on its own; an airframe flown by our simulator once its startup script is
+    # done (a mocap lab's PX4 has no position before the ground station's ODOMETRY)
+    assert airframe("sih").ready_text == "Ready for takeoff!"
+    assert airframe("none_iris").ready_text == "Startup script returned successfully"
     custom = airframe("gz_x500:4001:gz")
     assert (custom.sim_model, custom.autostart, custom.simulator, custom.is_sih) == ("gz_x500", 4001, "gz", False)
     with pytest.raises(Px4Error, match="MODEL:AUTOSTART"):
         airframe("x500:four")
     p = Px4Ports(3)
     assert (p.offboard_udp, p.offboard_local_udp, p.gcs_udp, p.display_udp, p.simulator_tcp) == (14543, 14583, 14550, 19413, 4563)
+
+
+def test_an_instance_whose_simulator_port_is_taken_is_busy_for_an_airframe_that_needs_one(tmp_path):
+    build = fake_build(tmp_path / "build")
+    n = 7  # away from the instances a PX4 run on this machine picks first
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as other_simulator:
+        other_simulator.bind(("127.0.0.1", Px4Ports(n).simulator_tcp))
+        other_simulator.listen()
+        with pytest.raises(Px4Error, match=f"instance {n} is busy"):
+            Px4Sitl(build, "none_iris", instance=n).reserve()
+        sih = Px4Sitl(build, "sih", instance=n)  # SIH connects to no simulator
+        assert sih.reserve() == Px4Ports(n)
+        sih._release()
