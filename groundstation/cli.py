@@ -50,15 +50,19 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
     m.add_argument("--link", choices=LINK_KINDS, default="mavlink", help="vehicle link implementation")
     m.add_argument("--mocap", choices=DEMO_MOCAP_KINDS,
-                   help="which pose stream of the simulated vehicle to fly on (default sim; vehicle with --px4)")
+                   help="which pose stream of the simulated vehicle to fly on (default sim; vehicle with --px4 alone)")
     m.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP + "; the simulated vehicle gets it too")
     m.add_argument("--vehicles", type=int, default=1, metavar="N",
                    help="fly a simulated fleet of N side by side (sysid k, body quad<k>, ports + k - 1)")
     m.add_argument("--stagger", type=float, default=2.0, metavar="S",
                    help="with --vehicles: vehicle k feels the scenario's pushes (k - 1) * S seconds later")
     m.add_argument("--px4", nargs="?", const="", metavar="DIR",
-                   help="fly PX4 SITL's SIH quadrotor from this build folder instead (without DIR: $PX4_BUILD_DIR); "
-                        "a hover on --mocap vehicle, docs/px4.md")
+                   help="fly PX4 SITL from this build folder instead (without DIR: $PX4_BUILD_DIR): SIH's own quadrotor "
+                        "(a hover on --mocap vehicle), or with --airframe real PX4 firmware flying that simulated "
+                        "airframe and the scenario (docs/px4.md)")
+    m.add_argument("--airframe", metavar="NAME|FILE",
+                   help="the simulated vehicle's airframe profile (sim-vehicle --list-airframes; with --px4: PX4 flies it, "
+                        "e.g. iris for airframe 10016); the ground station is given its true mass")
 
     u = sub.add_parser("tui", help="the operator's terminal UI: the daemon's ground station with a screen and keys")
     _common(u)
@@ -165,9 +169,10 @@ def main(argv: list[str] | None = None) -> int:
             opts = demo.DemoOptions(scenario=args.scenario, report_path=args.report, sim_config=args.sim_config,
                                     mavlink_port=args.mavlink_port, mocap_port=args.mocap_port,
                                     duration_s=args.duration, json_status=args.json, link=args.link,
-                                    mocap=args.mocap or ("vehicle" if args.px4 is not None else "sim"),
+                                    mocap=args.mocap or ("vehicle" if args.px4 is not None and args.airframe is None
+                                                         else "sim"),
                                     headless=args.headless, vehicles=args.vehicles, stagger_s=args.stagger,
-                                    px4=args.px4)
+                                    px4=args.px4, airframe=args.airframe)
             return asyncio.run(demo.run(cfg, opts)).code
     except config.ConfigError as exc:
         print(f"groundstation: error: {exc}", file=sys.stderr)

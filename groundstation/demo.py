@@ -2,9 +2,14 @@
 
 The two processes talk only over UDP, MAVLink 2 for the vehicle link and the simulated mocap
 stream for the pose, exactly as the daemon would talk to PX4 SITL and a mocap system.
-With `--px4 [DIR]` the vehicle is PX4 SITL's SIH quadrotor instead (`sim-vehicle --px4`, docs/px4.md):
-it flies on PX4's own estimate (`--mocap vehicle`), hovers for PX4_HOVER_S (SIH takes no pushes)
-and the report is measured against SIH's ground truth.
+With `--px4 [DIR]` the vehicle is PX4 SITL (`sim-vehicle --px4`, docs/px4.md):
+- alone, PX4's SIH quadrotor: it flies on PX4's own estimate (`--mocap vehicle`), hovers for
+  PX4_HOVER_S (SIH takes no pushes) and the report is measured against SIH's ground truth;
+- with `--airframe NAME`, real PX4 firmware flying the built-in simulator's physics of that airframe
+  (sim_bridge.hil): the scenario's pushes, the simulated mocap stream (forwarded to PX4 as
+  ODOMETRY) and the truth log as without PX4, so the report is the same one.
+`--airframe NAME` (with or without PX4) also gives the ground station the airframe's true mass,
+as a user who weighed their vehicle would (unless `--set vehicle.mass_kg` says otherwise).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from groundstation import daemon, report
 from groundstation.config import Config, ConfigError
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
+AIRFRAME_DIR = Path(__file__).resolve().parents[1] / "config" / "airframes"  # the simulator's profiles
 SETTLE_AFTER_SCENARIO_S = 6.0
 TAKEOFF_ALLOWANCE_S = 8.0  # take-off, calibration and settling before the scenario clock matters
 TRUTH_AFTER_LANDING_S = 0.5  # let the simulator log the disarmed vehicle before it is stopped
@@ -46,6 +52,7 @@ class DemoOptions:
     vehicles: int = 1  # a simulated fleet: vehicle k has sysid k, body quad<k>, ports + k − 1
     stagger_s: float = 2.0  # with a fleet: vehicle k feels the scenario's pushes (k − 1) · stagger_s later
     px4: str | None = None  # PX4 SITL (SIH) from this build folder instead ("" = $PX4_BUILD_DIR)
+    airframe: str | None = None  # the simulated airframe (sim-vehicle --airframe); with px4: PX4 flies it (HIL)
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -59,6 +66,35 @@ def scenario_path(name_or_path: str) -> Path:
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
         raise ConfigError(f"unknown scenario {name_or_path!r} (known: {known})")
     return path
+
+
+def airframe_mass_kg(name_or_path: str, sim_config: str | None = None) -> tuple[float, str]:
+    """The simulated vehicle's true mass and where it is written: the --sim-config's [vehicle]
+    mass_kg, else the airframe profile's (config/airframes/NAME.toml, or a .toml path)."""
+    path = Path(name_or_path) if "/" in name_or_path or name_or_path.endswith(".toml") \
+        else AIRFRAME_DIR / f"{name_or_path}.toml"
+    for source in ([Path(sim_config)] if sim_config else []) + [path]:
+        try:
+            with source.open("rb") as fh:
+                mass = tomllib.load(fh).get("vehicle", {}).get("mass_kg")
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"--airframe {name_or_path}: cannot read {source}: {exc}") from None
+        if isinstance(mass, (int, float)) and not isinstance(mass, bool) and mass > 0:
+            return float(mass), str(source)
+    raise ConfigError(f"--airframe {name_or_path}: {path} gives no [vehicle] mass_kg")
+
+
+def _weighed(cfg: Config, opts: DemoOptions) -> Config:
+    """The ground station given the airframe's true mass (said on stderr), unless the user set one."""
+    if opts.airframe is None or cfg.user_set("vehicle.mass_kg"):
+        return cfg
+    mass, source = airframe_mass_kg(opts.airframe, opts.sim_config)
+    out = cfg.replace("vehicle", mass_kg=mass)
+    out.origins["vehicle.mass_kg"] = f"the {Path(opts.airframe).stem} airframe, weighed ({source})"
+    print(f"demo: the ground station is given the true mass of the {Path(opts.airframe).stem} airframe, {mass:g} kg "
+          f"({source}), as a user who weighed the vehicle would; --set vehicle.mass_kg=... overrides it",
+          file=sys.stderr, flush=True)
+    return out
 
 
 def scenario_end_s(path: Path) -> float:
@@ -106,26 +142,40 @@ def _demo_mocap(opts: DemoOptions) -> dict:
 
 
 def _check_px4(cfg: Config, opts: DemoOptions) -> None:
-    """ConfigError for what a PX4 SIH demo cannot do."""
+    """ConfigError for what a PX4 demo cannot do (SIH: pushes, a mocap stream; either: a fleet, signing)."""
+    if opts.vehicles != 1:
+        raise ConfigError("--vehicles with --px4: one PX4 at a time")
+    if cfg.link.signing_key_file:
+        raise ConfigError("signing with --px4: this PX4 build has no MAVLink 2 signing")
+    if opts.airframe is not None:  # PX4 flies the built-in simulator's physics, mocap stream and all
+        if opts.mocap != "sim":
+            raise ConfigError(f"--mocap {opts.mocap} with --px4 --airframe: PX4 flies on the simulated mocap stream "
+                              "(--mocap sim), which the ground station forwards to it as ODOMETRY")
+        return
     if opts.scenario is not None:
         raise ConfigError("--scenario with --px4: PX4 SIH takes no external force, so there are no pushes")
     if opts.mocap != "vehicle":
         raise ConfigError(f"--mocap {opts.mocap} with --px4: PX4 SITL serves no mocap stream, fly on --mocap vehicle")
-    if opts.vehicles != 1:
-        raise ConfigError("--vehicles with --px4: one PX4 at a time")
-    if opts.sim_config or cfg.link.signing_key_file:
-        raise ConfigError("--sim-config / signing with --px4: they configure the built-in simulated vehicle")
+    if opts.sim_config:
+        raise ConfigError("--sim-config with --px4: it configures the built-in simulated vehicle (with --airframe, "
+                          "PX4 flies that one)")
 
 
 def _sim_commands(cfg: Config, opts: DemoOptions, path: Path | None, out: Path) -> list[list[str]]:
     """The `sim-vehicle` command line(s) of this demo (a fleet may need several processes)."""
     truth = out / "truth.csv"
-    if opts.px4 is not None:
-        return [[sys.executable, "-m", "sim_bridge.cli", "--px4", opts.px4, "--truth-log", str(truth),
-                 "--px4-workdir", str(out / "px4"), "--sysid", str(cfg.vehicle.sysid)]]
+    px4 = [sys.executable, "-m", "sim_bridge.cli", "--px4", opts.px4, "--truth-log", str(truth),
+           "--px4-workdir", str(out / "px4"), "--sysid", str(cfg.vehicle.sysid)] if opts.px4 is not None else []
+    if px4 and opts.airframe is None:
+        return [px4]
+    if px4:  # PX4 flies the built-in simulator's airframe, scenario and mocap stream
+        cmd = px4 + ["--airframe", opts.airframe, "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path)]
+        return [cmd + (["--config", opts.sim_config] if opts.sim_config else [])]
     cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{opts.mavlink_port}",
            "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path), "--truth-log", str(truth),
            "--sysid", str(cfg.vehicle.sysid)]
+    if opts.airframe:
+        cmd += ["--airframe", opts.airframe]
     if opts.sim_config:
         cmd += ["--config", opts.sim_config]
     if cfg.link.signing_key_file:  # the vehicle signs with the same key
@@ -133,6 +183,13 @@ def _sim_commands(cfg: Config, opts: DemoOptions, path: Path | None, out: Path) 
     if opts.vehicles > 1:
         cmd += ["--stagger", str(opts.stagger_s)]
     return sim_fleet_commands(cmd + _sim_pose_server(opts), opts.vehicles)
+
+
+def _subtitle(opts: DemoOptions, path: Path | None) -> str:
+    if path is None:
+        return "demo, PX4 SIH"
+    flown = f", PX4 SITL flying {Path(opts.airframe).stem}" if opts.px4 is not None else ""
+    return f"demo{flown}, scenario {path.stem}"
 
 
 def _mavlink_port(ready_line: str, default: int) -> int:
@@ -144,11 +201,11 @@ def _mavlink_port(ready_line: str, default: int) -> int:
 
 
 async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
+    sih = opts.px4 is not None and opts.airframe is None  # PX4's own physics: no pushes
     if opts.px4 is not None:
         _check_px4(cfg, opts)
-        path = None
-    else:
-        path = scenario_path(opts.scenario or "fig4")
+    path = None if sih else scenario_path(opts.scenario or "fig4")
+    cfg = _weighed(cfg, opts)
     fleet = opts.vehicles > 1
     if fleet and opts.mocap not in ("sim", "vehicle"):
         raise ConfigError(f"--vehicles {opts.vehicles} with --mocap {opts.mocap}: a fleet demo flies on the sim or vehicle stream")
@@ -159,7 +216,7 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     use_tui = (not fleet and not opts.headless and not opts.json_status and sys.stdout.isatty()
                and sys.stderr.isatty())
     hand = None
-    if use_tui and opts.px4 is None:  # the push keys: the built-in simulator's hand port
+    if use_tui and not sih:  # the push keys: the built-in simulator's hand port
         from groundstation.tui.simproc import free_udp_port
 
         hand = f"127.0.0.1:{opts.hand_port or free_udp_port()}"
@@ -176,7 +233,7 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
             print(ready, file=sys.stderr, flush=True)
             if len(sims) == 1:
                 mavlink_port = _mavlink_port(ready, opts.mavlink_port)
-        if opts.px4 is not None:
+        if sih:
             duration = opts.duration_s or PX4_HOVER_S + TAKEOFF_ALLOWANCE_S
         else:
             duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
@@ -190,7 +247,7 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
 
             code = await tui.run(cfg, tui.TuiOptions(
                 vehicle_url=f"udpin:127.0.0.1:{mavlink_port}", link=opts.link, hand_address=hand, takeoff=True, duration_s=duration,
-                log_stem="flight", subtitle=f"demo, scenario {path.stem}" if path else "demo, PX4 SIH"))
+                log_stem="flight", subtitle=_subtitle(opts, path)))
         else:
             code = await daemon.run(cfg, dopts)
     finally:

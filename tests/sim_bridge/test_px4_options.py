@@ -84,6 +84,9 @@ def test_find_build_takes_the_path_then_the_environment(tmp_path, monkeypatch):
     (["--scenario", "fig4"], "PX4 SIH takes no external force"),
     (["--mocap", "sim"], "fly on --mocap vehicle"),
     (["--vehicles", "2"], "one PX4 at a time"),
+    (["--airframe", "iris", "--mocap", "vehicle"], "PX4 flies on the simulated mocap stream (--mocap sim)"),
+    (["--airframe", "iris", "--vehicles", "2"], "one PX4 at a time"),
+    (["--airframe", "nope"], "--airframe nope: cannot read"),
 ])
 def test_demo_px4_refuses_what_sih_cannot_do(argv, text):
     one_line_error(run("-m", "groundstation.cli", "demo", "--px4", "/nonexistent/px4", "--headless", *argv),
@@ -118,3 +121,23 @@ def test_an_instance_whose_simulator_port_is_taken_is_busy_for_an_airframe_that_
         sih = Px4Sitl(build, "sih", instance=n)  # SIH connects to no simulator
         assert sih.reserve() == Px4Ports(n)
         sih._release()
+
+
+def test_demo_px4_with_an_airframe_flies_the_simulators_physics_and_tells_the_ground_station_its_mass(tmp_path):
+    from groundstation import config as gs_config
+    from groundstation.demo import DemoOptions, _sim_commands, _weighed, airframe_mass_kg
+
+    assert airframe_mass_kg("iris") == (1.5, str(REPO / "config" / "airframes" / "iris.toml"))
+    own = tmp_path / "sim.toml"
+    own.write_text("[vehicle]\nmass_kg = 1.62\n")  # the user's --sim-config wins, as in the simulator
+    assert airframe_mass_kg("iris", str(own)) == (1.62, str(own))
+    cfg = gs_config.load()
+    opts = DemoOptions(px4="/builds/px4", airframe="iris", mocap_port=15123)
+    weighed = _weighed(cfg, opts)
+    assert weighed.vehicle.mass_kg == 1.5 and "iris airframe, weighed" in weighed.origin("vehicle.mass_kg")
+    users = gs_config.load(overrides=["vehicle.mass_kg=1.4"])
+    assert _weighed(users, opts).vehicle.mass_kg == 1.4  # a mass the user set stays theirs
+    (cmd,) = _sim_commands(cfg, opts, REPO / "config" / "scenarios" / "fig4.toml", tmp_path)
+    text = " ".join(cmd)
+    assert "--px4 /builds/px4 " in text and "--airframe iris" in text and "--mocap 127.0.0.1:15123" in text
+    assert f"--scenario {REPO / 'config' / 'scenarios' / 'fig4.toml'}" in text and f"--truth-log {tmp_path / 'truth.csv'}" in text
