@@ -35,6 +35,9 @@ from scipy.spatial.transform import Rotation
 from sim_bridge.params import VehicleParams
 
 GRAVITY_M_S2 = 9.80665
+# A touchdown's speed is taken up at most this hard (a landing gear's ~1 cm of travel at 0.7 m/s);
+# within an accelerometer's range (PX4's simulated IMU: 16 g) whatever the sample rate.
+GEAR_DECEL_M_S2 = 3.0 * GRAVITY_M_S2
 # Rodrigues' formula keeps R orthonormal to rounding; re-orthonormalising now and then stops the
 # rounding from accumulating over hours of simulated flight.
 _REORTHONORMALISE_EVERY_STEPS = 1000
@@ -347,12 +350,18 @@ class Quadrotor:
         pz_new = pz + h * vz_new
 
         if pz_new >= 0.0 and vz_new >= 0.0:
-            # On the floor and not lifting off: it holds the body still and level.
-            a0, a1, a2 = (0.0 - vx) / h, (0.0 - vy) / h, (0.0 - vz) / h
+            # On the floor and not lifting off: it holds the body at z = 0, level and not turning; the
+            # landing gear and friction take up what is left of a touchdown's speed at up to
+            # GEAR_DECEL_M_S2 (stopping it within one step would read as a 100 g spike in the IMU).
+            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+            brake = GEAR_DECEL_M_S2 * h
+            k = (speed - brake) / speed if speed > brake else 0.0
+            v0, v1, v2 = vx * k, vy * k, vz * k
+            a0, a1, a2 = (v0 - vx) / h, (v1 - vy) / h, (v2 - vz) / h
             self._a = [a0, a1, a2]
             self._f_ground = [m * (a0 - ax), m * (a1 - ay), m * (a2 - az)]
-            self._p = [px, py, 0.0]
-            self._v = [0.0, 0.0, 0.0]
+            self._p = [px + h * v0, py + h * v1, 0.0]
+            self._v = [v0, v1, v2]
             self._w = [0.0, 0.0, 0.0]
             if not self.on_ground:  # touchdown; while resting R is already level and stays so
                 level = Rotation.from_euler("z", math.atan2(r_new[3], r_new[0])).as_matrix()

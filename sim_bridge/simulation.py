@@ -12,7 +12,8 @@ body's fixed steps. Two ways to fly the same airframe, scenario, mocap and truth
   motor outputs 0..1 in PX4's motor order (the airframe's rotor order; `iris` is airframe 10016's),
   `armed` = its `mode` has MAV_MODE_FLAG_SAFETY_ARMED (disarmed: the ESCs stop the motors); they
   hold until the next call. `read_imu(dt_s)` samples the IMU (gyro rad/s and accelerometer m/s^2,
-  body FRD, with the airframe's bias, noise and vibration), `read_mag(dt_s)` the magnetometer
+  body FRD, the truth's mean since the last reading, with the airframe's bias, noise and
+  vibration), `read_mag(dt_s)` the magnetometer
   (gauss, FRD) and `read_baro(dt_s)` the barometer (hPa, m AMSL, degC) for HIL_SENSOR; the rigid body's truth
   (`quad`: position, velocity, attitude, rates) is there for HIL_GPS / HIL_STATE_QUATERNION. Set
   `custom_mode` and `landed_state` from PX4's HEARTBEAT / EXTENDED_SYS_STATE for the truth log;
@@ -335,6 +336,9 @@ class HilSimulation(_World):
         # their own noise streams (keys 2, 3 after the IMU's gyro and accelerometer)
         self.mag = Magnetometer(config.mag, NormalStream(config.imu.seed, 2))
         self.baro = Barometer(config.baro, NormalStream(config.imu.seed, 3))
+        # the specific force and body rate summed over the steps since the last IMU reading (body FRD)
+        self._imu_sum = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        self._imu_steps = 0
         self.armed = False
         self.custom_mode = 0  # PX4's, for the truth log (HEARTBEAT.custom_mode)
         self.landed_state = 0  # PX4's MAV_LANDED_STATE, for the truth log
@@ -346,10 +350,22 @@ class HilSimulation(_World):
         self.quad.set_motor_commands([float(u) for u in controls[:4]] if self.armed else None)
 
     def read_imu(self, dt_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """(gyro rad/s, accelerometer m/s^2), body FRD, each averaged over dt_s (the HIL_SENSOR period)."""
+        """(gyro rad/s, accelerometer m/s^2), body FRD, of the interval since the last reading (dt_s,
+        the HIL_SENSOR period): the mean of the true rate and specific force over its steps, as an
+        IMU integrates them (an impulse such as a touchdown is not lost between two samples), with
+        the noise of that interval; the instantaneous truth if no step was made since."""
         quad = self.quad
-        gyro = self.imu.read_gyro(quad._w, quad.rotor_angle_rad, quad.mean_rotor_speed_rad_s, dt_s)
-        return gyro, self.read_accel(dt_s)
+        n = self._imu_steps
+        if n:
+            s = self._imu_sum
+            rate = (s[0] / n, s[1] / n, s[2] / n)
+            force = (s[3] / n, s[4] / n, s[5] / n)
+            self._imu_sum = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            self._imu_steps = 0
+        else:
+            rate, force = quad._w, quad.specific_force_floats()
+        angle, speed = quad.rotor_angle_rad, quad.mean_rotor_speed_rad_s
+        return self.imu.read_gyro(rate, angle, speed, dt_s), self.imu.read_accel(force, angle, speed, dt_s)
 
     def read_mag(self, dt_s: float) -> tuple[float, float, float]:
         """The magnetometer (body FRD, gauss), averaged over dt_s."""
@@ -361,7 +377,18 @@ class HilSimulation(_World):
 
     def step(self) -> None:
         self._apply_external(self.armed)
-        self.quad.step()
+        quad = self.quad
+        quad.step()
+        wx, wy, wz = quad._w
+        fx, fy, fz = quad.specific_force_floats()
+        s = self._imu_sum
+        s[0] += wx
+        s[1] += wy
+        s[2] += wz
+        s[3] += fx
+        s[4] += fy
+        s[5] += fz
+        self._imu_steps += 1
         self._after_step()
 
     def _status(self) -> tuple[float, int, int, int]:

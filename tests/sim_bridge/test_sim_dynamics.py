@@ -11,6 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from sim_bridge.dynamics import (
+    GEAR_DECEL_M_S2,
     GRAVITY_M_S2,
     Quadrotor,
     hover_rotor_speed_rad_s,
@@ -159,6 +160,24 @@ def test_free_fall_from_2_m_lands_at_z_0_and_never_goes_below() -> None:
     assert math.sqrt(2 * 2.0 / GRAVITY_M_S2) < touchdown_s < math.sqrt(2 * 2.0 / GRAVITY_M_S2) + 0.01
     assert quad.position_ned_m[2] == 0.0 and np.all(quad.velocity_ned_m_s == 0.0)
     assert quad.ground_force_ned_n == pytest.approx([0.0, 0.0, -v.mass_kg * GRAVITY_M_S2], abs=1e-9)
+
+
+def test_the_landing_gear_takes_up_a_touchdown_at_3_g_at_most() -> None:
+    quad = Quadrotor(load_config().vehicle, position_ned_m=(0.0, 0.0, -0.1))
+    quad._v = [0.3, 0.0, 0.0]  # drifting north as it drops
+    while not quad.on_ground:
+        touch_speed = float(np.linalg.norm(quad.velocity_ned_m_s))
+        quad.step()
+    decels = []
+    while np.any(quad.velocity_ned_m_s != 0.0):  # braking along its velocity, held on the floor
+        v_before = quad.velocity_ned_m_s
+        decels.append(float(np.linalg.norm(quad.accel_ned_m_s2)))
+        assert quad.position_ned_m[2] == 0.0 and quad.on_ground
+        quad.step()
+        assert np.cross(v_before, quad.velocity_ned_m_s) == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
+    assert GEAR_DECEL_M_S2 == pytest.approx(3.0 * GRAVITY_M_S2)
+    assert max(decels) == pytest.approx(GEAR_DECEL_M_S2, rel=1e-9)  # never harder
+    assert len(decels) * quad.dt_s == pytest.approx(touch_speed / GEAR_DECEL_M_S2, abs=2 * quad.dt_s)
 
 
 def test_rests_on_the_floor_at_idle_then_lifts_off() -> None:

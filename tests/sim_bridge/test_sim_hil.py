@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.dynamics import GRAVITY_M_S2, hover_signal
-from sim_bridge.params import load_config
+from sim_bridge.params import load_config, override
 from sim_bridge.scenario import Scenario
 from sim_bridge.sensors import isa_pressure_hpa
 from sim_bridge.simulation import TRUTH_COLUMNS, HilSimulation
@@ -79,3 +79,21 @@ def test_the_magnetometer_and_barometer_for_hil_sensor_follow_the_attitude_and_t
     b.read_mag(0.01)
     b.read_baro(0.02)
     assert a.read_imu(0.004) == b.read_imu(0.004)
+
+
+def test_the_imu_reads_the_mean_over_its_interval_so_a_touchdowns_deceleration_is_never_lost() -> None:
+    config = load_config(airframe="iris")
+    for key in ("accel_bias_m_s2", "gyro_bias_rad_s"):
+        config = override(config, "imu", key, (0.0, 0.0, 0.0))
+    for key in ("accel_noise_m_s2_per_sqrt_hz", "gyro_noise_rad_s_per_sqrt_hz"):
+        config = override(config, "imu", key, 0.0)
+    for phase_steps in range(4):  # whichever physics step of the 4 ms interval the impact falls on
+        sim = HilSimulation(config, spawn_ned_m=(0.0, 0.0, -0.3 - 0.001 * phase_steps))
+        sim.set_actuator_controls([0.0] * 4, armed=False)
+        delta_v = 0.0  # what an estimator integrating the readings makes of the fall: it ends at rest
+        for _ in range(150):  # 0.6 s: the 0.25 s fall, the impact, resting
+            sim.advance_to(sim.t_s + 0.004)
+            _, accel = sim.read_imu(0.004)
+            delta_v += (accel[2] + GRAVITY_M_S2) * 0.004
+        assert sim.quad.on_ground
+        assert delta_v == pytest.approx(0.0, abs=1e-9)  # the impact's -2.4 m/s is all there
