@@ -20,10 +20,14 @@ The protocol, as PX4 implements it (src/modules/simulation/simulator_mavlink/Sim
 
 Lockstep here: HIL_SENSOR every 1/[hil] imu_rate_hz of simulation time, each sent when the wall
 clock reaches it (t_mono = mono0 + t_sim, mono0 = the moment PX4 connected), and after PX4's first
-HIL_ACTUATOR_CONTROLS the next step waits for the reply to this one (PX4's clock never runs ahead
-of the physics, nor the physics ahead of PX4); a reply later than [hil] lockstep_timeout_s is
-counted and the step goes on with the last outputs. `release_lockstep()` (PX4 shutting down)
-keeps the clock stepping at wall pace without waiting, so PX4 can finish and exit 0.
+HIL_ACTUATOR_CONTROLS the next step waits for the reply to this one: the physics never runs ahead of
+PX4's outputs. The world the ground station sees (mocap, hand, truth) is on the wall clock, so when
+PX4 does not answer within [hil] lockstep_timeout_s, or the simulation has fallen that far behind
+the wall clock (PX4 or this process did not get the CPU: stalls of 50-100 ms happen on a loaded
+2-core machine), nothing waits for PX4 any longer: the physics steps on at wall pace (catching up
+first) with PX4's last outputs, PX4 still getting every HIL_SENSOR (it answers each, late), until
+it has answered the latest, and lockstep resumes. `release_lockstep()` (PX4 shutting down) keeps the clock
+stepping at wall pace without waiting, so PX4 can finish and exit 0.
 
 PX4's flight mode and landed state reach the truth log over a UDP link of PX4's own on
 127.0.0.1:19410+N (`Px4StatusListener`; sim_bridge.px4_sitl starts it for a HIL airframe).
@@ -55,7 +59,7 @@ GPS_FIX_3D = 3
 GPS_EPH_CM, GPS_EPV_CM, GPS_SATELLITES = 30, 40, 12  # what a good RTK-less fix reports
 SIM_SYSID, SIM_COMPID = 1, 51  # the simulator's own identity on the TCP link (jMAVSim's system, a free component)
 MAX_HAND_DATAGRAMS_PER_WAKEUP = 100
-SLOW_REPLY_S = 0.02  # a reply this late (5 steps) is counted: PX4, or this process, did not get the CPU
+SLOW_REPLY_S = 0.01  # a reply this late is counted: PX4, or this process, did not get the CPU
 
 
 def _lat_lon_alt(position_ned_m, ground_altitude_amsl_m: float) -> tuple[int, int, int]:
@@ -233,9 +237,11 @@ class HilSimulator:
 
     `await start()` listens (before PX4 starts); PX4's connection starts the clock; `connected` is
     set then. `release_lockstep()` before stopping PX4; `await stop()` closes everything.
-    `stats`: sensors_sent, replies, stale_replies, lockstep_timeouts, reply_wait_max_s,
-    behind_max_s (how far the simulation fell behind the wall clock), mocap_sent,
-    mocap_send_errors, hand_datagrams, hand_bad_packets, bad_packets, refused_connections.
+    `stats`: sensors_sent, replies (awaited ones, in lockstep), reply_wait_max_s, slow_replies
+    (> SLOW_REPLY_S), lockstep_timeouts (PX4 or the simulation fell behind), steps_ahead_of_px4 (sent meanwhile without
+    waiting), late_replies (the answers to those), behind_max_s (how far the simulation fell behind the
+    wall clock), tick_late_max_s (this process's own timer delay), mocap_sent, mocap_send_errors,
+    hand_datagrams, hand_bad_packets, bad_packets, refused_connections.
     """
 
     def __init__(self, config: SimConfig, scenario: Scenario | None = None, *, port: int,
@@ -247,8 +253,8 @@ class HilSimulator:
         self._mav = mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
         self.stepper = HilStepper(self.sim, config, self._mav)
         self.stats: dict[str, float] = dict.fromkeys(
-            ("sensors_sent", "replies", "stale_replies", "lockstep_timeouts", "reply_wait_max_s", "slow_replies",
-             "behind_max_s", "tick_late_max_s",
+            ("sensors_sent", "replies", "reply_wait_max_s", "slow_replies", "lockstep_timeouts", "steps_ahead_of_px4",
+             "late_replies", "behind_max_s", "tick_late_max_s",
              "mocap_sent", "mocap_send_errors", "hand_datagrams", "hand_bad_packets", "bad_packets",
              "refused_connections"), 0)
         self.connected = asyncio.Event()
@@ -269,6 +275,8 @@ class HilSimulator:
         self._lockstep = True
         self._replied = False  # PX4's first HIL_ACTUATOR_CONTROLS came: from then on each step waits for one
         self._awaiting_usec: int | None = None  # the step whose reply is awaited
+        self._px4_behind = False  # a reply timed out: no waiting until PX4 has answered the latest step
+        self._sent_usec = 0  # time_usec of the latest HIL_SENSOR
         self._sent_at_s = 0.0
         self._tick_handle: asyncio.TimerHandle | None = None
         self._tick_due_s = 0.0
@@ -365,22 +373,23 @@ class HilSimulator:
             self.stepper.set_state_interval(msg.param2)
 
     def _on_actuator_controls(self, msg) -> None:
-        self.stepper.apply(msg.controls, msg.mode)
-        self._replied = True
-        if self._awaiting_usec is None:
+        self.stepper.apply(msg.controls, msg.mode)  # its newest outputs, whichever step they answer
+        if self._awaiting_usec is not None and msg.time_usec >= self._awaiting_usec:
+            self.stats["replies"] += 1
+            wait_s = self._loop.time() - self._sent_at_s
+            if wait_s > self.stats["reply_wait_max_s"]:
+                self.stats["reply_wait_max_s"] = wait_s
+            if wait_s > SLOW_REPLY_S:
+                self.stats["slow_replies"] += 1
+            self._timeout_handle.cancel()
+            self._awaiting_usec = None
+            self._advance()
             return
-        if msg.time_usec < self._awaiting_usec:  # a late answer to a step that timed out
-            self.stats["stale_replies"] += 1
-            return
-        self.stats["replies"] += 1
-        wait_s = self._loop.time() - self._sent_at_s
-        if wait_s > self.stats["reply_wait_max_s"]:
-            self.stats["reply_wait_max_s"] = wait_s
-        if wait_s > SLOW_REPLY_S:
-            self.stats["slow_replies"] += 1
-        self._timeout_handle.cancel()
-        self._awaiting_usec = None
-        self._advance()
+        if self._replied:  # an answer to a step not waited for (PX4 behind, or shutting down)
+            self.stats["late_replies"] += 1
+        self._replied = True  # the first (at boot): from now on each step waits for its reply
+        if self._px4_behind and msg.time_usec >= self._sent_usec:
+            self._px4_behind = False  # caught up: the next step waits again
 
     # ---- the lockstep ---------------------------------------------------------------------------
     def _tick(self) -> None:
@@ -397,16 +406,24 @@ class HilSimulator:
         if late_s > self.stats["tick_late_max_s"]:
             self.stats["tick_late_max_s"] = late_s
         conn.transport.write(self.stepper.messages())
+        self._sent_usec = self.stepper.time_usec
         self.stats["sensors_sent"] += 1
-        if self._lockstep and self._replied:
-            self._awaiting_usec = self.stepper.time_usec
+        if behind_s > self.config.hil.lockstep_timeout_s and self._replied and not self._px4_behind:
+            self._px4_behind = True  # this process, or PX4, lost the CPU: catch up with the wall clock first
+            self.stats["lockstep_timeouts"] += 1
+        if self._lockstep and self._replied and not self._px4_behind:
+            self._awaiting_usec = self._sent_usec
             self._sent_at_s = now
             self._timeout_handle = self._loop.call_later(self.config.hil.lockstep_timeout_s, self._on_reply_timeout)
         else:
+            if self._px4_behind:
+                self.stats["steps_ahead_of_px4"] += 1
             self._advance()
 
     def _on_reply_timeout(self) -> None:
+        """PX4 is late: the world goes on at wall pace without it until it has caught up."""
         self._awaiting_usec = None
+        self._px4_behind = True
         self.stats["lockstep_timeouts"] += 1
         self._advance()
 
@@ -456,6 +473,7 @@ class HilSimulator:
         s = self.stats
         return (f"hil: {s['sensors_sent']} HIL_SENSOR, {s['replies']} replies in lockstep "
                 f"(longest wait {s['reply_wait_max_s'] * 1e3:.1f} ms, {s['slow_replies']} over {SLOW_REPLY_S * 1e3:.0f} ms), "
-                f"{s['lockstep_timeouts']} timeouts, {s['stale_replies']} late; behind the wall clock by at most "
+                f"{s['lockstep_timeouts']} timeouts ({s['steps_ahead_of_px4']} steps ahead of PX4 until it caught up), "
+                f"{s['late_replies']} late replies; behind the wall clock by at most "
                 f"{s['behind_max_s'] * 1e3:.1f} ms (this process's own timers late by at most {s['tick_late_max_s'] * 1e3:.1f} ms); "
                 f"{s['mocap_sent']} mocap frames; simulated {self.sim.t_s:.2f} s")

@@ -174,21 +174,37 @@ async def test_once_px4_answers_the_simulation_advances_only_in_lockstep_with_it
         await hil.stop()
 
 
-async def test_a_reply_that_does_not_come_is_waited_for_at_most_the_lockstep_timeout(iris) -> None:
-    hil, px4 = await hil_and_px4(override(iris, "hil", "lockstep_timeout_s", 0.05))
+async def test_a_px4_that_falls_behind_is_waited_for_at_most_the_timeout_then_not_until_it_caught_up(iris) -> None:
+    timeout_s = 0.05
+    hil, px4 = await hil_and_px4(override(iris, "hil", "lockstep_timeout_s", timeout_s))
     try:
         _, first = await px4.next()
         px4.reply(first)
-        _, second = await px4.next()  # awaited from now on: no reply to this one
-        arrival3, third = await px4.next()
-        arrival4, _ = await px4.next()
-        assert third.time_usec == second.time_usec + STEP_US
-        assert arrival4 - arrival3 == pytest.approx(0.05, abs=0.01)  # each step waits the timeout, then goes on
-        px4.reply(second)  # late: for a step already given up on
-        px4.reply(third)
-        await px4.next()
-        await asyncio.sleep(0.02)
-        assert hil.stats["lockstep_timeouts"] >= 2 and hil.stats["stale_replies"] >= 1
+        _, silent = await px4.next()  # awaited, and not answered: PX4 did not get the CPU
+        t0 = time.monotonic()
+        received = []
+        while time.monotonic() - t0 < 0.3:
+            received.append(await px4.next())
+        arrivals = np.array([a for a, _ in received])
+        times_us = np.array([m.time_usec for _, m in received])
+        assert arrivals[0] - t0 == pytest.approx(timeout_s, abs=0.015)  # waited once, for the timeout
+        assert np.all(np.diff(times_us) == STEP_US)  # PX4 still gets every step, in order
+        # then the physics went on at wall pace without PX4 (after catching up the timeout's worth)
+        assert 0.0 <= arrivals[-1] - (hil.mono0_s + times_us[-1] * 1e-6) < 0.015
+        assert np.diff(arrivals[arrivals > arrivals[0] + 0.03]).max() < 0.015
+        assert hil.stats["lockstep_timeouts"] == 1 and hil.stats["steps_ahead_of_px4"] >= len(received) - 1
+        # PX4 catches up, answering every step it was sent (late), and then promptly for a while
+        for msg in [silent] + [m for _, m in received]:
+            px4.reply(msg)
+        until = time.monotonic() + 0.05
+        while time.monotonic() < until:
+            _, msg = await px4.next()
+            px4.reply(msg)
+        # lockstep again: the next step unanswered is waited for, the timeout long
+        arrival_a, _ = await px4.next()
+        arrival_b, _ = await px4.next()
+        assert arrival_b - arrival_a == pytest.approx(timeout_s, abs=0.015)
+        assert hil.stats["lockstep_timeouts"] == 2 and hil.stats["late_replies"] >= len(received)
     finally:
         await px4.close()
         await hil.stop()
