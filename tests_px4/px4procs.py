@@ -1,5 +1,7 @@
-"""Real processes for the PX4 suite: `sim-vehicle --px4` (PX4 SIH and its truth log) and the
-ground-station daemon flying it on `--mocap vehicle`, optionally through a cuttable UDP relay."""
+"""Real processes for the PX4 suite: `sim-vehicle --px4` (PX4 SIH and its truth log, or with an
+airframe PX4 flying the built-in simulator's physics through sim_bridge.hil) and the ground-station
+daemon flying it (on `--mocap vehicle` for SIH, on the simulated mocap stream for HIL), optionally
+through cuttable UDP relays on the vehicle link and on the mocap stream."""
 
 from __future__ import annotations
 
@@ -90,20 +92,36 @@ class Px4Procs:
         self.ready: dict[str, str] = {}
         self.daemons: list[Daemon] = []
         self.relay: UdpRelay | None = None
+        self.airframe: str | None = None  # HIL: the simulated airframe PX4 flies
+        self.mocap_port: int | None = None  # HIL: where the ground station reads the mocap stream
+        self.mocap_relay: UdpRelay | None = None
+        self.sim_stderr = ""
 
     @property
     def port(self) -> int:
         """Where PX4's offboard link sends (14540 + instance)."""
         return int(self.ready["mavlink"].rsplit(":", 1)[1])
 
-    def vehicle(self, *params: str, speed: float | None = None) -> dict[str, str]:
-        """Start PX4 SIH (`sim-vehicle --px4`, PX4_BUILD_DIR) with NAME=VALUE params; its ready line's fields."""
+    def vehicle(self, *params: str, speed: float | None = None, airframe: str | None = None,
+                scenario: str | None = None, mocap_relay: bool = False) -> dict[str, str]:
+        """Start PX4 (`sim-vehicle --px4`, PX4_BUILD_DIR) with NAME=VALUE params: SIH, or with `airframe`
+        PX4 flying that simulated airframe (its mocap stream through a cuttable relay with
+        mocap_relay=True); its ready line's fields."""
         cmd = [sys.executable, "-m", "sim_bridge.cli", "--px4", "--truth-log", str(self.truth),
                "--px4-workdir", str(self.workdir)]
         for p in params:
             cmd += ["--px4-param", p]
         if speed is not None:
             cmd += ["--px4-speed", str(speed)]
+        if airframe is not None:
+            self.airframe, self.mocap_port = airframe, free_udp_port()
+            target = self.mocap_port
+            if mocap_relay:
+                self.mocap_relay = UdpRelay(self.mocap_port)
+                target = self.mocap_relay.listen_port
+            cmd += ["--airframe", airframe, "--mocap", f"127.0.0.1:{target}"]
+        if scenario is not None:
+            cmd += ["--scenario", scenario]
         self.sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
         line = self.sim.stdout.readline()
         if not line.startswith("sim-vehicle ready: "):
@@ -119,8 +137,15 @@ class Px4Procs:
             port = free_udp_port()
             self.relay = UdpRelay(port, listen_port=self.port)
         cmd = [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicle", f"udpin:127.0.0.1:{port}",
-               "--mocap", "vehicle", "--json", "--set", f"log.dir='{self.tmp}'", *extra]
-        self.daemons.append(Daemon(cmd))
+               "--json", "--set", f"log.dir='{self.tmp}'"]
+        if self.airframe is None:
+            cmd += ["--mocap", "vehicle"]
+        else:  # a mocap lab: the simulated stream, forwarded to PX4 as ODOMETRY; the vehicle weighed
+            from groundstation.demo import airframe_mass_kg
+
+            mass_kg, _ = airframe_mass_kg(self.airframe)
+            cmd += ["--mocap", f"sim:127.0.0.1:{self.mocap_port}", "--set", f"vehicle.mass_kg={mass_kg}"]
+        self.daemons.append(Daemon(cmd + list(extra)))
         return self.daemons[-1]
 
     def read_truth(self, settle_s: float = 0.0, timeout_s: float = 10.0) -> dict:
@@ -141,17 +166,19 @@ class Px4Procs:
         return path.read_text(errors="replace") if path.exists() else ""
 
     def stop_vehicle(self, timeout_s: float = 15.0) -> int:
-        """SIGINT to sim-vehicle, as Ctrl-C would: it stops PX4, then exits."""
+        """SIGINT to sim-vehicle, as Ctrl-C would: it stops PX4, then exits (its stderr in sim_stderr)."""
         self.sim.send_signal(signal.SIGINT)
-        return self.sim.wait(timeout_s)
+        _, self.sim_stderr = self.sim.communicate(timeout=timeout_s)
+        return self.sim.returncode
 
     def close(self) -> None:
         for d in self.daemons:
             if d.proc.poll() is None:
                 d.proc.kill()
                 d.proc.wait(5)
-        if self.relay is not None:
-            self.relay.close()
+        for relay in (self.relay, self.mocap_relay):
+            if relay is not None:
+                relay.close()
         if self.sim is not None and self.sim.poll() is None:
             try:
                 self.stop_vehicle()
