@@ -4,7 +4,7 @@ cut both ways (a relay). PX4's mode, arming and the vehicle's height come from S
 
 Mocap loss does not apply here: with `--mocap vehicle` the pose comes over the vehicle link, so a
 pose stream cannot be lost without the link (that is the link-loss test); the ground station's
-AUTO.LAND on mocap loss will be tested with the HIL simulator, which serves a separate mocap stream.
+AUTO.LAND on mocap loss is test_hil_failsafes.py's, with the HIL simulator's separate mocap stream.
 
 SIH runs at CLOCK_MATCHED_SPEED and switching is out of reach (test_daemon_flight.py says why):
 the subject is what PX4 and the ground station do when something fails, not the hold itself.
