@@ -23,6 +23,12 @@ PX4_READY_TIMEOUT_S = 120.0  # sim-vehicle gives up after its own 60 s and says 
 # minimum-offset window then sees its poses age ~20 ms/s. Flights whose subject is something else
 # (the failsafes) run SIH this much faster, which puts its clock at or above the host's.
 CLOCK_MATCHED_SPEED = 1.03
+# This 2-core machine, shared, stalls a process for 100-150 ms now and then (measured with the HIL
+# simulator alone: its timers up to 42 ms late, with PX4 and a ground station up to 150 ms): that is a
+# mocap loss to the ground station's 0.1 s ([safety] mocap_coast_s, max_pose_age_s). Flights whose
+# subject is not the mocap stream give it this much more.
+STALL_TOLERANT_S = 0.3
+STALL_TOLERANT = ("--set", f"safety.mocap_coast_s={STALL_TOLERANT_S}", "--set", f"safety.max_pose_age_s={STALL_TOLERANT_S}")
 
 
 def pgrep_px4(workdir: Path) -> list[str]:

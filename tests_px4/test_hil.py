@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 
-from px4procs import REPO, pgrep_px4
+from px4procs import REPO, STALL_TOLERANT, pgrep_px4
 from procs import read_truth
 from groundstation.link import px4 as px4_modes
 
@@ -46,7 +46,7 @@ def test_sim_vehicle_px4_airframe_runs_px4_in_lockstep_with_our_physics_and_stop
 
 def test_the_daemon_flies_the_iris_on_px4_through_takeoff_hold_and_landing(px4procs):
     px4procs.vehicle(airframe="iris")
-    gs = px4procs.daemon("--duration", str(FLIGHT_S))
+    gs = px4procs.daemon("--duration", str(FLIGHT_S), *STALL_TOLERANT)
     gs.wait_status(lambda s: s["mode"] == "position", 60)
     assert gs.wait(FLIGHT_S + 60) == 0, "".join(gs.stderr)
     assert gs.last["mode"] == "landed" and gs.last["armed"] is False
@@ -71,7 +71,8 @@ def test_demo_px4_airframe_flies_the_scenario_on_px4_and_reports_against_our_tru
     report = tmp_path / "report.json"
     r = subprocess.run([sys.executable, "-m", "groundstation.cli", "demo", "--px4", "--airframe", "iris", "--headless",
                         "--scenario", "push_x", "--duration", "20", "--report", str(report),
-                        "--set", f"log.dir='{tmp_path}'"], capture_output=True, text=True, cwd=REPO, timeout=300)
+                        "--set", f"log.dir='{tmp_path}'", *STALL_TOLERANT],
+                       capture_output=True, text=True, cwd=REPO, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "px4-airframe=none_iris" in r.stderr and "airframe=iris scenario=push_x" in r.stderr
     assert "true mass of the iris airframe, 1.5 kg" in r.stderr

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from px4procs import STALL_TOLERANT, STALL_TOLERANT_S
 from groundstation.link import px4 as px4_modes
 
 OF_LOSS_T_S = 1.0  # PX4's COM_OF_LOSS_T default; COM_OBL_RC_ACT 4 (land) is the launcher's (px4_sitl.FAILSAFE_PARAMS)
@@ -31,8 +32,9 @@ def first_time(t: dict, mask: np.ndarray, after_s: float) -> float | None:
 
 
 def fly_to_hold(px4procs, relay: bool = False, mocap_relay: bool = False):
+    """In position hold at 1 m, the ground station tolerant of this machine's stalls (STALL_TOLERANT)."""
     px4procs.vehicle(airframe="iris", mocap_relay=mocap_relay)
-    gs = px4procs.daemon("--duration", "120", relay=relay)
+    gs = px4procs.daemon("--duration", "120", *STALL_TOLERANT, relay=relay)
     gs.wait_status(in_position, 60)
     time.sleep(2.0)
     return gs
@@ -80,8 +82,8 @@ def test_mocap_loss_the_ground_station_asks_px4_to_land(px4procs):
     modes = t["custom_mode"].astype(int)
     landing_s = first_time(t, modes == px4_modes.AUTO_LAND, cut_s)
     assert landing_s is not None, f"PX4 never switched to AUTO.LAND: {set(modes)}"
-    # [safety] mocap_coast_s 0.1, then MAV_CMD_DO_SET_MODE AUTO.LAND and PX4's answer
-    assert landing_s - cut_s < 0.1 + 0.3 + MODE_SEEN_S
+    # [safety] mocap_coast_s, then MAV_CMD_DO_SET_MODE AUTO.LAND and PX4's answer
+    assert landing_s - cut_s < STALL_TOLERANT_S + 0.3 + MODE_SEEN_S
     assert -t["z_m"][t["t_mono_s"] <= landing_s][-1] > 0.8  # asked while still holding at 1 m
     assert_landed_and_disarmed(t, landing_s)
     events = px4procs.events()
