@@ -132,6 +132,7 @@ async def test_hil_sensor_at_the_imu_rate_on_the_wall_clock_with_the_resting_veh
     assert baro[:, 1].mean() == pytest.approx(ground, abs=0.3)  # m AMSL
     assert baro[:, 2].mean() == pytest.approx(15.0 - 0.0065 * ground, abs=0.01)  # degC
     # the ground truth PX4 asked for (HIL_STATE_QUATERNION at 5000 us), level at SIH's home
+    assert not any(m.get_type() == "HIL_GPS" for m in states)  # off by default: a mocap lab has no GNSS
     truths = [m for m in states if m.get_type() == "HIL_STATE_QUATERNION"]
     assert len(truths) == pytest.approx(len(sensors) * 200 / 250, rel=0.1)
     assert truths[-1].attitude_quaternion == pytest.approx([1.0, 0.0, 0.0, 0.0], abs=1e-6)
@@ -282,3 +283,23 @@ async def test_the_hand_port_pushes_on_the_simulated_clock(iris) -> None:
         hand.close()
         await px4.close()
         await hil.stop()
+
+
+async def test_hil_gps_when_asked_for_gives_the_true_position_around_home(iris) -> None:
+    config = override(iris, "hil", "gps_rate_hz", 10.0)
+    hil, px4 = await hil_and_px4(config)
+    try:
+        await asyncio.sleep(0.5)
+        fixes = []
+        while not px4.received.empty():
+            _, msg = px4.received.get_nowait()
+            if msg.get_type() == "HIL_GPS":
+                fixes.append(msg)
+    finally:
+        await px4.close()
+        await hil.stop()
+    assert len(fixes) == pytest.approx(5, abs=1)  # 10 Hz
+    fix = fixes[-1]
+    assert (fix.fix_type, fix.lat, fix.lon) == (3, 473977420, 85455940)  # a 3D fix at SIH's home, resting
+    assert fix.alt == round(config.baro.ground_altitude_amsl_m * 1e3) and (fix.vn, fix.ve, fix.vd) == (0, 0, 0)
+    assert fix.cog == 65535 and fix.eph == 30  # no course when still; 0.3 m horizontal accuracy
