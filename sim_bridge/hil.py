@@ -200,6 +200,7 @@ class Px4StatusListener(asyncio.DatagramProtocol):
         self.sim = sim
         self.port = port
         self.messages = 0
+        self._current_mode_seen = False
         self._mav = mavlink.MAVLink(None)
         self._mav.robust_parsing = True
         self._transport = None
@@ -222,8 +223,9 @@ class Px4StatusListener(asyncio.DatagramProtocol):
             kind = msg.get_type()
             if kind == "CURRENT_MODE":
                 self.sim.custom_mode = msg.custom_mode
-            elif kind == "HEARTBEAT" and msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-                self.sim.custom_mode = msg.custom_mode
+                self._current_mode_seen = True
+            elif kind == "HEARTBEAT" and msg.autopilot == mavlink.MAV_AUTOPILOT_PX4 and not self._current_mode_seen:
+                self.sim.custom_mode = msg.custom_mode  # 1 Hz, until the 50 Hz CURRENT_MODE comes
             elif kind == "EXTENDED_SYS_STATE":
                 self.sim.landed_state = msg.landed_state
             else:

@@ -189,6 +189,7 @@ async def _run_hil(prepared: Prepared, opts: Px4RunOptions, stop: asyncio.Event)
             print(ready_line(px4, int(px4.params["MAV_SYS_ID"]), opts.truth_log, hil, prepared.scenario), flush=True)
             return await _wait(px4, opts, stop)
     finally:
+        await px4.stop()  # stopped already, or never started: then the reserved instance is released
         if hil.connected.is_set():
             print(f"sim-vehicle: {hil.summary()}", file=sys.stderr, flush=True)
         await hil.stop()

@@ -8,8 +8,9 @@ an external simulator: its startup script done, see `Airframe.ready_text`); leav
 (the `before_stop` callbacks, then SIGTERM to its process group, SIGKILL after `stop_timeout_s`).
 An external simulator must listen on TCP 4560+N before PX4 starts: `reserve()` picks the instance
 first. For such an airframe PX4 also gets a status link to 127.0.0.1:19410+N (CURRENT_MODE,
-EXTENDED_SYS_STATE, HEARTBEAT), as SIH has its display link there. An atexit hook and PR_SET_PDEATHSIG stop it as well when the caller forgets
-or dies, so a test or a Ctrl-C never leaves a PX4 running. Ports follow from the instance N
+EXTENDED_SYS_STATE, HEARTBEAT), as SIH has its display link there. An atexit hook and
+PR_SET_PDEATHSIG stop it as well when the caller forgets or dies, so a test or a Ctrl-C never
+leaves a PX4 running. Ports follow from the instance N
 (`Px4Ports`, PX4's `etc/init.d-posix/px4-rc.mavlink`). Nothing here depends on groundstation/.
 """
 
@@ -386,8 +387,10 @@ class Px4Sitl:
         return self.proc is not None and self.proc.poll() is None
 
     async def stop(self) -> int | None:
-        """SIGTERM to PX4's process group, SIGKILL after stop_timeout_s; its exit code (None if never started)."""
+        """SIGTERM to PX4's process group, SIGKILL after stop_timeout_s; its exit code (None if never
+        started: a reserved instance is released)."""
         if self.proc is None:
+            self._release()
             return None
         if self.proc.poll() is None:
             for callback in self.before_stop:

@@ -141,3 +141,16 @@ def test_demo_px4_with_an_airframe_flies_the_simulators_physics_and_tells_the_gr
     text = " ".join(cmd)
     assert "--px4 /builds/px4 " in text and "--airframe iris" in text and "--mocap 127.0.0.1:15123" in text
     assert f"--scenario {REPO / 'config' / 'scenarios' / 'fig4.toml'}" in text and f"--truth-log {tmp_path / 'truth.csv'}" in text
+
+
+async def test_a_reserved_instance_that_never_started_is_released_by_stop(tmp_path):
+    build = fake_build(tmp_path / "build")
+    n = 8
+    first = Px4Sitl(build, "none_iris", instance=n)
+    first.reserve()  # what sim-vehicle does before its simulator listens; then the simulator failed
+    with pytest.raises(Px4Error, match=f"instance {n} is busy"):
+        Px4Sitl(build, "none_iris", instance=n).reserve()
+    assert await first.stop() is None
+    second = Px4Sitl(build, "none_iris", instance=n)
+    assert second.reserve() == Px4Ports(n)
+    await second.stop()
