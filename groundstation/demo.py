@@ -2,9 +2,14 @@
 
 The two processes talk only over UDP, MAVLink 2 for the vehicle link and the simulated mocap
 stream for the pose, exactly as the daemon would talk to PX4 SITL and a mocap system.
-With `--px4 [DIR]` the vehicle is PX4 SITL's SIH quadrotor instead (`sim-vehicle --px4`, docs/px4.md):
-it flies on PX4's own estimate (`--mocap vehicle`), hovers for PX4_HOVER_S (SIH takes no pushes)
-and the report is measured against SIH's ground truth.
+With `--px4 [DIR]` the vehicle is PX4 SITL (`sim-vehicle --px4`, docs/px4.md):
+- alone, PX4's SIH quadrotor: it flies on PX4's own estimate (`--mocap vehicle`), hovers for
+  PX4_HOVER_S (SIH takes no pushes) and the report is measured against SIH's ground truth;
+- with `--airframe NAME`, real PX4 firmware flying the built-in simulator's physics of that airframe
+  (sim_bridge.hil): the scenario's pushes, the simulated mocap stream (forwarded to PX4 as
+  ODOMETRY) and the truth log as without PX4, so the report is the same one.
+`--airframe NAME` (with or without PX4) also gives the ground station the airframe's true mass,
+as a user who weighed their vehicle would (unless `--set vehicle.mass_kg` says otherwise).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from groundstation import daemon, report
 from groundstation.config import Config, ConfigError
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
+AIRFRAME_DIR = Path(__file__).resolve().parents[1] / "config" / "airframes"  # the simulator's profiles
 SETTLE_AFTER_SCENARIO_S = 6.0
 TAKEOFF_ALLOWANCE_S = 12.0  # take-off, calibration, identification and settling before the scenario clock matters
 TRUTH_AFTER_LANDING_S = 0.5  # let the simulator log the disarmed vehicle before it is stopped
@@ -46,9 +52,9 @@ class DemoOptions:
     headless: bool = True  # False: the terminal UI when stdout is a terminal (`groundstation demo` without --headless)
     hand_port: int | None = None  # TUI: the simulated vehicle's hand port for the push keys (default: a free one)
     vehicles: int = 1  # a simulated fleet: vehicle k has sysid k, body quad<k>, ports + k − 1
-    airframe: str | None = None  # sim_bridge's airframe profile (None: its default)
     stagger_s: float = 2.0  # with a fleet: vehicle k feels the scenario's pushes (k − 1) · stagger_s later
     px4: str | None = None  # PX4 SITL (SIH) from this build folder instead ("" = $PX4_BUILD_DIR)
+    airframe: str | None = None  # the simulated airframe (sim-vehicle --airframe); with px4: PX4 flies it (HIL)
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -122,24 +128,46 @@ def _demo_mocap(opts: DemoOptions) -> dict:
     return keys
 
 
+def _check_airframe(name_or_path: str) -> None:
+    """ConfigError naming the shipped profiles for an --airframe the simulator has no file for
+    (its own rule, sim_bridge.airframes.path: a bare name is config/airframes/NAME.toml), before
+    anything starts."""
+    bare = "/" not in name_or_path and not name_or_path.endswith(".toml")
+    if not (AIRFRAME_DIR / f"{name_or_path}.toml" if bare else Path(name_or_path)).is_file():
+        names = ", ".join(sorted(p.stem for p in AIRFRAME_DIR.glob("*.toml")))
+        raise ConfigError(f"--airframe {name_or_path}: no such airframe (one of {names}, or a .toml file)")
+
+
 def _check_px4(cfg: Config, opts: DemoOptions) -> None:
-    """ConfigError for what a PX4 SIH demo cannot do."""
+    """ConfigError for what a PX4 demo cannot do (SIH: pushes, a mocap stream; either: a fleet, signing)."""
+    if opts.vehicles != 1:
+        raise ConfigError("--vehicles with --px4: one PX4 at a time")
+    if cfg.link.signing_key_file:
+        raise ConfigError("signing with --px4: this PX4 build has no MAVLink 2 signing")
+    if opts.airframe is not None:  # PX4 flies the built-in simulator's physics, mocap stream and all
+        if opts.mocap != "sim":
+            raise ConfigError(f"--mocap {opts.mocap} with --px4 --airframe: PX4 flies on the simulated mocap stream "
+                              "(--mocap sim), which the ground station forwards to it as ODOMETRY")
+        return
     if opts.scenario is not None:
         raise ConfigError("--scenario with --px4: PX4 SIH takes no external force, so there are no pushes")
     if opts.mocap != "vehicle":
         raise ConfigError(f"--mocap {opts.mocap} with --px4: PX4 SITL serves no mocap stream, fly on --mocap vehicle")
-    if opts.vehicles != 1:
-        raise ConfigError("--vehicles with --px4: one PX4 at a time")
-    if opts.sim_config or cfg.link.signing_key_file:
-        raise ConfigError("--sim-config / signing with --px4: they configure the built-in simulated vehicle")
+    if opts.sim_config:
+        raise ConfigError("--sim-config with --px4: it configures the built-in simulated vehicle (with --airframe, "
+                          "PX4 flies that one)")
 
 
 def _sim_commands(cfg: Config, opts: DemoOptions, path: Path | None, out: Path) -> list[list[str]]:
     """The `sim-vehicle` command line(s) of this demo (a fleet may need several processes)."""
     truth = out / "truth.csv"
-    if opts.px4 is not None:
-        return [[sys.executable, "-m", "sim_bridge.cli", "--px4", opts.px4, "--truth-log", str(truth),
-                 "--px4-workdir", str(out / "px4"), "--sysid", str(cfg.vehicle.sysid)]]
+    px4 = [sys.executable, "-m", "sim_bridge.cli", "--px4", opts.px4, "--truth-log", str(truth),
+           "--px4-workdir", str(out / "px4"), "--sysid", str(cfg.vehicle.sysid)] if opts.px4 is not None else []
+    if px4 and opts.airframe is None:
+        return [px4]
+    if px4:  # PX4 flies the built-in simulator's airframe, scenario and mocap stream
+        cmd = px4 + ["--airframe", opts.airframe, "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path)]
+        return [cmd + (["--config", opts.sim_config] if opts.sim_config else [])]
     cmd = [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{opts.mavlink_port}",
            "--mocap", f"127.0.0.1:{opts.mocap_port}", "--scenario", str(path), "--truth-log", str(truth),
            "--sysid", str(cfg.vehicle.sysid)]
@@ -211,6 +239,8 @@ def told_what_it_weighs(cfg: Config, ready_line: str) -> Config:
     if not measured:
         return cfg
     cfg = cfg.replace("vehicle", **measured)
+    airframe = next((w.partition("=")[2] for w in ready_line.split() if w.startswith("airframe=")), "simulated")
+    cfg.origins.update({f"vehicle.{k}": f"the {airframe} airframe, weighed" for k in measured})
     print(f"the simulated vehicle weighs {cfg.vehicle.mass_kg:g} kg: told to the ground station as its user "
           "would (set [vehicle] mass_kg to fly it wrong)", file=sys.stderr, flush=True)
     return cfg
@@ -238,10 +268,13 @@ async def _in_tui(cfg: Config, dopts: daemon.DaemonOptions, opts: DemoOptions, p
 
 
 async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
+    sih = opts.px4 is not None and opts.airframe is None  # PX4's own physics: no pushes
+    if opts.airframe is not None:
+        _check_airframe(opts.airframe)
     if opts.px4 is not None:
         _check_px4(cfg, opts)
-        path = None
-    else:
+    path = None
+    if not sih:
         path = scenario_path(opts.scenario or "fig4")
         cfg = scenario_ground_station(cfg, path)
     fleet = opts.vehicles > 1
@@ -250,7 +283,7 @@ async def run(cfg: Config, opts: DemoOptions) -> DemoResult:
     out = Path(cfg.log.dir) / time.strftime("demo-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     truth = out / "truth.csv"
-    if opts.px4 is not None:
+    if sih:
         duration = opts.duration_s or PX4_HOVER_S + TAKEOFF_ALLOWANCE_S
     else:
         duration = opts.duration_s or (scenario_end_s(path) + (opts.vehicles - 1) * opts.stagger_s
