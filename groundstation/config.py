@@ -80,6 +80,7 @@ class AdmittanceConfig:
     damping_ns_per_m: Vec3 = _range(0.0, 1000.0)
     stiffness_n_per_m: Vec3 = _range(0.0, 1000.0)
     brake_time_s: float = _range(0.01, 10.0)
+    cross_axis_ratio: float = _range(0.0, 0.4)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,11 @@ from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
 
 GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
 SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
+# once the accelerometer is fused f̂ moves by what its measured bias got wrong (the bias is a 2 s
+# mean of noisy residuals: ~0.02 N on a 1 kg vehicle), and in interaction any offset left in f̂
+# moves the reference: the hold after the calibration measures that move (past its first
+# IMU_SKIP_S) into the force offset
+IMU_SETTLE_S, IMU_SKIP_S = 1.0, 0.25
 RATE_FIT_MIN_R2 = 0.6  # a rate-loop fit explaining less of the measured rates is not used
 ON_TRAJECTORY_M, ON_TRAJECTORY_M_S = 0.002, 0.005  # K > 0: back on Λd, the spring's work is done
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
@@ -138,6 +143,7 @@ class ControlLoop:
         self._imu_residuals: list[np.ndarray] = []  # in the hover calibration: the accelerometer's bias and noise
         self._imu_bias = np.zeros(3)  # body FRD m/s², measured in the hover calibration
         self._imu_trusted = False  # fused only once its bias and noise are measured
+        self._imu_settle: list | None = None  # f̂ in the hold after calibration, once the IMU is fused
         self._est_t_s: float | None = None
         self._last_pose_t_s = -math.inf
         self._last_step_s: float | None = None
@@ -429,7 +435,16 @@ class ControlLoop:
                 self._calib.append((now_s, self._est.force_ned_n, self._last_cmd.thrust_norm))
                 if now_s - self._phase_t0 >= m.calibration_s:
                     self._finish_calibration(now_s)
-            elif now_s - self._calibrated_at >= SETTLE_S:
+            elif now_s - self._calibrated_at < (IMU_SETTLE_S if self._imu_settle is not None else SETTLE_S):
+                if self._imu_settle is not None and now_s - self._calibrated_at >= IMU_SKIP_S:
+                    self._imu_settle.append(force)
+            else:
+                if self._imu_settle:
+                    moved = np.mean(self._imu_settle, axis=0)
+                    self.force_offset_ned_n = self.force_offset_ned_n + moved
+                    self.events.append((now_s, f"with the accelerometer fused f̂ moved {_fmt(moved)} N: "
+                                               "taken into the force offset"))
+                self._imu_settle = None
                 self.switching.reset()
                 self._trajectory_t0 = now_s
                 self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
@@ -616,6 +631,7 @@ class ControlLoop:
             self._imu_bias, sigma = residuals.mean(axis=0), residuals.std(axis=0)
             self.estimator.set_accel_noise(np.maximum(sigma, MIN_ACCEL_SIGMA_M_S2))
             self._imu_trusted = True
+            self._imu_settle = []
             self.events.append((now_s, f"accelerometer measured in hover: bias {_fmt(self._imu_bias)}, noise "
                                        f"{_fmt(sigma)} m/s² (FRD); fused from now on"))
         self._imu_residuals = []

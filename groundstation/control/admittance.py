@@ -13,6 +13,8 @@ deceleration through a bounded jerk. Both bound the tilt rate they ask for to ab
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from groundstation.config import AdmittanceConfig
@@ -63,7 +65,11 @@ class Admittance:
         self._entry_accel = self.accel_ned_m_s2.copy()
 
     def admit(self, dt_s: float, force_ned_n: np.ndarray, desired: Reference) -> None:
-        """Interaction mode: integrate eq. (3) over dt with the estimated force as input."""
+        """Interaction mode: integrate eq. (3) over dt with the estimated force as input (its
+        cross-axis leak left out: cross_axis_weights)."""
+        ratio = self.cfg.cross_axis_ratio
+        if ratio > 0.0:
+            force_ned_n = force_ned_n * cross_axis_weights(force_ned_n, ratio)
         accel = desired.accel_ned_m_s2 + (
             self._d * (desired.velocity_ned_m_s - self.velocity_ned_m_s)
             + self._k * (desired.position_ned_m - self.position_ned_m)
@@ -141,3 +147,19 @@ class Stop:
         j = (v0 * (-6 + 12 * u) + T * a0 * (-4 + 6 * u)) / T**2
         p = self.p0 + T * (v0 * (u - u**3 + 0.5 * u**4) + T * a0 * (0.5 * u**2 - 2 * u**3 / 3 + 0.25 * u**4))
         return p, v, a, j
+
+
+def cross_axis_weights(force_ned_n: np.ndarray, ratio: float) -> np.ndarray:
+    """How much of f̂ (world NED) the admittance takes, per axis: its horizontal part (x, y as one
+    vector: pushes in every horizontal direction alike) and its vertical part each 0 while under
+    `ratio` of |f̂|, 1 from twice that, linear between (continuous in f̂: no step in the reference).
+    A hand pushing sideways then does not move it up or down with whatever small vertical force the
+    estimate leaks (nor a vertical push sideways); a push up and sideways keeps both parts."""
+    fx, fy, fz = force_ned_n.tolist()
+    horizontal, vertical = math.hypot(fx, fy), abs(fz)
+    norm = math.hypot(horizontal, vertical)
+    if norm == 0.0:
+        return np.ones(3)
+    wh = min(max((horizontal / norm - ratio) / ratio, 0.0), 1.0)
+    wv = min(max((vertical / norm - ratio) / ratio, 0.0), 1.0)
+    return np.array((wh, wh, wv))

@@ -1,0 +1,69 @@
+"""Every simulated airframe flown by the ground station, lockstep: none of them is the estimator's
+model (motors with a lag and thrust ∝ ω², PX4's THR_MDL_FAC curve, a PID rate loop, rotor drag, a
+mass and inertia of their own), so what holds here holds on a vehicle unlike the model. The ground
+station is told each one's mass and inertia, as a user who weighed it; the rest it identifies.
+
+One push (push_x: 1 N north for 2 s). The full table, fig4's four pushes with and without the
+accelerometer and with a wrong mass, is bench/felt.py's (docs/felt_dynamics.md)."""
+
+import numpy as np
+import pytest
+from demo_helpers import scenario_config, true_values
+from lockstep import Lockstep
+
+from sim_bridge import airframes
+from sim_bridge.params import load_config
+from sim_bridge.scenario import Scenario
+
+HOLD_AFTER_S = 2.5  # after the switch back to position mode: braked, and holding
+
+
+@pytest.fixture(scope="module", params=airframes.names())
+def flown(request):
+    sim = load_config(airframe=request.param)
+    ls = Lockstep(scenario_config("push_x", request.param), sim, Scenario.load("push_x"))
+    ls.take_off_and_settle()
+    ls.run_until(ls.clock.origin_s + 18.0)
+    ls.land()
+    return request.param, ls, true_values(sim)
+
+
+def test_the_ground_station_identifies_what_it_was_not_told(flown):
+    name, ls, true = flown
+    ident = ls.loop.identified
+    assert ls.loop.hover_thrust == pytest.approx(true["hover"], abs=0.01), name
+    assert ls.loop.thrust.gain_m_s2(ls.loop.hover_thrust) == pytest.approx(true["gain"], rel=0.05), name
+    drag = ident.drag_ns_per_m
+    assert drag[0] == pytest.approx(true["drag_xy"], rel=0.15) and drag[1] == pytest.approx(true["drag_xy"], rel=0.15), name
+
+
+# what each airframe is held to: the issue's targets (felt M and D within 10 %, the hold height
+# within 0.03 m after a sideways push) on the default airframe; on the others what they showed
+# (docs/felt_dynamics.md), so that none gets worse: the small vehicle's damping reads a third high
+# (it falls behind its reference), the heavy one's hold height and iris's sideways hold move up to
+# 8 cm (the force they leak off the push's axis)
+TOLERANCE = {  # felt M, felt D (relative), hold-point change off the push's axis (m)
+    "quad": (0.10, 0.10, 0.03),
+    "small": (0.20, 0.40, 0.05),
+    "heavy": (0.15, 0.15, 0.10),
+    "iris": (0.15, 0.15, 0.10),
+}
+
+
+def test_the_push_is_felt_as_the_admittance_and_nothing_else_moves(flown):
+    name, ls, _ = flown
+    rel_m, rel_d, off_axis_m = TOLERANCE[name]
+    r = ls.report()
+    assert r["takeoff_ok"] and r["landed_ok"], name
+    assert r["false_switches"] == 0 and len(r["interaction_intervals"]) == 1, name
+    assert r["detect_delay_s"][0] <= 0.3 + 0.2, name
+    assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=rel_m), name
+    assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=rel_d), name
+    a = ls.trace.arrays()
+    t, mode, ref = a["t_s"], a["mode"], a["ref"]
+    inter = np.flatnonzero(mode == "interaction")
+    before = ref[inter[0] - 1]
+    after = ref[np.searchsorted(t, t[inter[-1]] + HOLD_AFTER_S)]
+    assert after[0] - before[0] > 1.0, name  # carried north ...
+    assert abs(after[2] - before[2]) <= off_axis_m and abs(after[1] - before[1]) <= off_axis_m, name  # ... only
+    assert max(r["switch_max_body_rate_rad_s"]) < 1.5, name
