@@ -56,18 +56,20 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print one JSON status object per line, 1 Hz")
     m.add_argument("--link", choices=LINK_KINDS, default="mavlink", help="vehicle link implementation")
     m.add_argument("--mocap", choices=DEMO_MOCAP_KINDS,
-                   help="which pose stream of the simulated vehicle to fly on (default sim; vehicle with --px4)")
+                   help="which pose stream of the simulated vehicle to fly on (default sim; vehicle with --px4 alone)")
     m.add_argument("--signing-key", metavar="FILE", help=SIGNING_KEY_HELP + "; the simulated vehicle gets it too")
     m.add_argument("--vehicles", type=int, default=1, metavar="N",
                    help="fly a simulated fleet of N side by side (sysid k, body quad<k>, ports + k - 1)")
     m.add_argument("--stagger", type=float, default=2.0, metavar="S",
                    help="with --vehicles: vehicle k feels the scenario's pushes (k - 1) * S seconds later")
-    m.add_argument("--airframe", metavar="NAME|FILE",
-                   help="the simulated vehicle's airframe profile (sim-vehicle --list-airframes; default quad); the ground "
-                        "station is told its mass and inertia, as a user who weighed it")
     m.add_argument("--px4", nargs="?", const="", metavar="DIR",
-                   help="fly PX4 SITL's SIH quadrotor from this build folder instead (without DIR: $PX4_BUILD_DIR); "
-                        "a hover on --mocap vehicle, docs/px4.md")
+                   help="fly PX4 SITL from this build folder instead (without DIR: $PX4_BUILD_DIR): SIH's own quadrotor "
+                        "(a hover on --mocap vehicle), or with --airframe real PX4 firmware flying that simulated "
+                        "airframe and the scenario (docs/px4.md)")
+    m.add_argument("--airframe", metavar="NAME|FILE",
+                   help="the simulated vehicle's airframe profile (sim-vehicle --list-airframes; with --px4: PX4 flies it, "
+                        "e.g. iris for airframe 10016; default quad); the ground station is told its mass and inertia, as a user "
+                        "who weighed it")
 
     u = sub.add_parser("tui", help="the operator's terminal UI, a client of the daemon it starts (or attaches to)")
     _common(u)
@@ -97,9 +99,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="draw the Fig. 4 style figure of a saved flight log")
     p.add_argument("log", metavar="LOG", help="flight log CSV (flight.csv)")
     p.add_argument("--truth", metavar="CSV", help="the simulator's truth log, to draw the true force too")
+    p.add_argument("--overlay", metavar="CSV", help="another flight log drawn over it (a replay's: replay --out)")
     p.add_argument("--out", metavar="PNG", help="figure file (default: LOG with .png)")
     p.add_argument("--config", metavar="FILE", help=argparse.SUPPRESS)
     p.add_argument("--set", action="append", default=[], help=argparse.SUPPRESS)
+
+    rp = sub.add_parser("replay", help="re-run the estimator, switching and admittance on a recorded flight "
+                                       "(--set: with other parameters), side by side with what was recorded")
+    _common(rp)
+    rp.add_argument("log", metavar="LOG", help="STEM.inputs, STEM.csv (the .inputs beside it), a demo directory, or a .tlog")
+    rp.add_argument("--truth", metavar="CSV", help="the simulator's truth log (default: truth.csv beside LOG)")
+    rp.add_argument("--json", action="store_true", help="print one JSON object: the recorded and the replayed figures")
+    rp.add_argument("--out", metavar="CSV", help="write the replayed flight log here (and its .events.txt), for plot --overlay")
 
     b = sub.add_parser("bench", help="benchmarks: estimator step, tick latency in the daemon, vehicles per process")
     from bench import run as bench_run
@@ -162,9 +173,13 @@ def main(argv: list[str] | None = None) -> int:
             if truth is None and (Path(args.log).parent / "truth.csv").exists():
                 truth = Path(args.log).parent / "truth.csv"
             out = plots.figure(args.log, args.out or Path(args.log).with_suffix(".png"), truth,
-                               cfg.switching.threshold_n)
+                               cfg.switching.threshold_n, overlay_csv=args.overlay)
             print(out)
             return 0
+        if args.command == "replay":
+            from groundstation.replay import cli as replay_cli
+
+            return replay_cli.run(args)
         if args.command == "analyze":
             from groundstation.analysis import cli as analysis_cli
 
@@ -182,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
             opts = demo.DemoOptions(scenario=args.scenario, report_path=args.report, sim_config=args.sim_config,
                                     mavlink_port=args.mavlink_port, mocap_port=args.mocap_port,
                                     duration_s=args.duration, json_status=args.json, link=args.link,
-                                    mocap=args.mocap or ("vehicle" if args.px4 is not None else "sim"),
+                                    mocap=args.mocap or ("vehicle" if args.px4 is not None and args.airframe is None
+                                                         else "sim"),
                                     headless=args.headless, vehicles=args.vehicles, stagger_s=args.stagger,
                                     px4=args.px4, airframe=args.airframe)
             return asyncio.run(demo.run(cfg, opts)).code

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -32,6 +33,11 @@ from groundstation.types import Command, LandedState, Mode, Pose, VehicleStatus
 
 GROUND_CLEARANCE_M = 0.10  # below this height the floor, not a hand, explains any force
 SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
+# once the accelerometer is fused f̂ moves by what its measured bias got wrong (the bias is a 2 s
+# mean of noisy residuals: ~0.02 N on a 1 kg vehicle), and in interaction any offset left in f̂
+# moves the reference: the hold after the calibration measures that move (past its first
+# IMU_SKIP_S) into the force offset
+IMU_SETTLE_S, IMU_SKIP_S = 1.0, 0.25
 RATE_FIT_MIN_R2 = 0.6  # a rate-loop fit explaining less of the measured rates is not used
 ON_TRAJECTORY_M, ON_TRAJECTORY_M_S = 0.002, 0.005  # K > 0: back on Λd, the spring's work is done
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
@@ -40,6 +46,7 @@ HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehi
 FORCE_SETTLE_S = 0.3  # after lift-off, before the force estimate is read as thrust-model error
 NOISE_SKIP_S = 0.5  # the start of the calibration, where the estimate still settles, is not noise
 MIN_IMU_SAMPLES = 50  # accelerometer samples of the hover calibration it takes to measure their noise
+MIN_ACCEL_SIGMA_M_S2 = 0.01  # a measured noise is never taken for less (a still, noiseless IMU in a test)
 FAILSAFE_THRUST_OF_G = 0.95  # sinks at about 0.5 m/s²: from 1 m it touches down at ~1 m/s
 
 
@@ -112,8 +119,13 @@ class CommandHistory:
 
 
 class ControlLoop:
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, sent: Callable[[Command | None], Command | None] | None = None):
+        """`sent`: what the vehicle was sent, given what a tick decided (None: nothing); the
+        estimator predicts with that. Flying, it is the decision itself; a replay
+        (groundstation/replay) gives the commands the vehicle really got, whatever its own
+        parameters decide."""
         self.cfg = cfg
+        self._sent = sent
         self.estimator = ForceEstimator(cfg.vehicle, cfg.estimator)
         self.controller = PositionController(cfg.controller)
         self.admittance = Admittance(cfg.admittance)
@@ -128,7 +140,10 @@ class ControlLoop:
         self.force_offset_ned_n = np.zeros(3)
         self._history = CommandHistory()
         self.imu = ImuQueue(cfg.estimator)  # accelerometer samples waiting for the pose after them
-        self._imu_innovations: list[np.ndarray] = []  # in the hover calibration: what the accelerometer's noise is
+        self._imu_residuals: list[np.ndarray] = []  # in the hover calibration: the accelerometer's bias and noise
+        self._imu_bias = np.zeros(3)  # body FRD m/s², measured in the hover calibration
+        self._imu_trusted = False  # fused only once its bias and noise are measured
+        self._imu_settle: list | None = None  # f̂ in the hold after calibration, once the IMU is fused
         self._est_t_s: float | None = None
         self._last_pose_t_s = -math.inf
         self._last_step_s: float | None = None
@@ -325,7 +340,7 @@ class ControlLoop:
             return self._send(Command.idle(now_s))
         if self.mode == Mode.LINK_LOST:
             self._est = self.estimator.state()
-            return None
+            return self._send(None)
         self._check_mocap(now_s)
         if self.mode == Mode.FAILSAFE:
             self._est = self.estimator.state()
@@ -420,7 +435,16 @@ class ControlLoop:
                 self._calib.append((now_s, self._est.force_ned_n, self._last_cmd.thrust_norm))
                 if now_s - self._phase_t0 >= m.calibration_s:
                     self._finish_calibration(now_s)
-            elif now_s - self._calibrated_at >= SETTLE_S:
+            elif now_s - self._calibrated_at < (IMU_SETTLE_S if self._imu_settle is not None else SETTLE_S):
+                if self._imu_settle is not None and now_s - self._calibrated_at >= IMU_SKIP_S:
+                    self._imu_settle.append(force)
+            else:
+                if self._imu_settle:
+                    moved = np.mean(self._imu_settle, axis=0)
+                    self.force_offset_ned_n = self.force_offset_ned_n + moved
+                    self.events.append((now_s, f"with the accelerometer fused f̂ moved {_fmt(moved)} N: "
+                                               "taken into the force offset"))
+                self._imu_settle = None
                 self.switching.reset()
                 self._trajectory_t0 = now_s
                 self._set_mode(now_s, Mode.POSITION, "position hold, admittance armed"
@@ -438,7 +462,7 @@ class ControlLoop:
                 self._braking = not self._springing_back
                 self._set_mode(now_s, Mode.POSITION, f"position: |f| = {norm:.2f} N")
             self._speculate(now_s, listening and self.switching.counting_entry)
-            desired = self._desired_now = self.desired(now_s)
+            desired = self._desired_now = self._desired(now_s)
             if self.mode == Mode.INTERACTION or self._speculating:
                 self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), desired)
             elif self._springing_back:  # K > 0: eq. (3) with nobody pushing brings it back onto Λd
@@ -503,7 +527,7 @@ class ControlLoop:
 
     def _return_to_hold(self, now_s: float) -> None:
         """Take the reference's offset from Λd back to zero (a minimum-jerk move of the offset)."""
-        a, d = self.admittance, self.desired(now_s)
+        a, d = self.admittance, self._desired(now_s)
         self._braking = False
         self._return = MinJerkMove(now_s, a.position_ned_m - d.position_ned_m, np.zeros(3), self._yaw,
                                    a.velocity_ned_m_s - d.velocity_ned_m_s, a.accel_ned_m_s2 - d.accel_ned_m_s2)
@@ -512,7 +536,7 @@ class ControlLoop:
         yaw = self._yaw_admittance
         return yaw.rate_rad_s if yaw is not None and self.mode in (Mode.POSITION, Mode.INTERACTION) else 0.0
 
-    def desired(self, now_s: float) -> Reference:
+    def _desired(self, now_s: float) -> Reference:
         """Λd now (world NED): the hold point, plus the desired trajectory once it has started."""
         if self._trajectory_t0 is None:
             return Reference(self._hold, np.zeros(3), np.zeros(3), self._yaw)
@@ -599,13 +623,18 @@ class ControlLoop:
                                    f"force offset {_fmt(self.force_offset_ned_n)} N"))
         steady = times >= times[0] + min(NOISE_SKIP_S, 0.5 * (times[-1] - times[0]))
         self.noise_floor = noise_floor.measure(times[steady], forces[steady], self.switching.cfg.dwell_s)
-        if len(self._imu_innovations) > MIN_IMU_SAMPLES:
-            # in hover, on the calibrated model, the innovations are the accelerometer's own noise
-            # (vibration mostly, which no datasheet gives): the filter weighs it by what it is
-            sigma = np.sqrt(np.mean(np.square(self._imu_innovations), axis=0))
-            self.estimator.set_accel_noise(sigma)
-            self.events.append((now_s, "accelerometer noise measured in hover: " + _fmt(sigma) + " m/s² (FRD)"))
-        self._imu_innovations = []
+        if len(self._imu_residuals) > MIN_IMU_SAMPLES:
+            # in hover, on the identified model and the poses alone, what the accelerometer says beyond
+            # the model is its bias (a raw IMU's, or what EKF2 left of it) and its noise (vibration
+            # mostly, which no datasheet gives): taken out, and weighed by what it is, from now on
+            residuals = np.array(self._imu_residuals)
+            self._imu_bias, sigma = residuals.mean(axis=0), residuals.std(axis=0)
+            self.estimator.set_accel_noise(np.maximum(sigma, MIN_ACCEL_SIGMA_M_S2))
+            self._imu_trusted = True
+            self._imu_settle = []
+            self.events.append((now_s, f"accelerometer measured in hover: bias {_fmt(self._imu_bias)}, noise "
+                                       f"{_fmt(sigma)} m/s² (FRD); fused from now on"))
+        self._imu_residuals = []
         self.events.append((now_s, self.noise_floor.summary()))
         verdict = self.noise_floor.verdict(self.switching.cfg.threshold_n)
         if verdict is not None and self.admittance_enabled:
@@ -642,10 +671,11 @@ class ControlLoop:
         for sample in self.imu.due(t_s, self._est_t_s):
             u, w = self._history.mean(self._est_t_s, sample.t_s)
             self.estimator.predict(sample.t_s, self.thrust.accel_m_s2(u), w)
-            innovation, _ = self.estimator.update_imu(sample)
             self._est_t_s = sample.t_s
-            if self._calibrating_hover:
-                self._imu_innovations.append(innovation)
+            if self._imu_trusted:
+                self.estimator.update_imu(ImuSample(sample.t_s, sample.specific_force_frd_m_s2 - self._imu_bias))
+            elif self._calibrating_hover:
+                self._imu_residuals.append(self.estimator.imu_residual(sample))
 
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),
@@ -685,9 +715,12 @@ class ControlLoop:
         self._last_pose_t_s = pose.t_s
         self.poses_fused += 1
 
-    def _send(self, cmd: Command) -> Command:
-        self._history.append(cmd.t_s, cmd.thrust_norm, cmd.rates_frd_rad_s)
-        self._last_cmd = cmd
+    def _send(self, cmd: Command | None) -> Command | None:
+        if self._sent is not None:
+            cmd = self._sent(cmd)
+        if cmd is not None:
+            self._history.append(cmd.t_s, cmd.thrust_norm, cmd.rates_frd_rad_s)
+            self._last_cmd = cmd
         return cmd
 
     def _set_mode(self, now_s: float, mode: Mode, text: str) -> None:

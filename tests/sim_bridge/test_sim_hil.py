@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from sim_bridge.dynamics import GRAVITY_M_S2, hover_signal
-from sim_bridge.params import load_config
+from sim_bridge.params import load_config, override
 from sim_bridge.scenario import Scenario
+from sim_bridge.sensors import isa_pressure_hpa
 from sim_bridge.simulation import TRUTH_COLUMNS, HilSimulation
 
 
@@ -61,3 +62,38 @@ def test_the_scenario_follows_pxs_armed_state_and_the_hand_pushes() -> None:
     sim.custom_mode, sim.landed_state = 0x00060000, 2  # copied from PX4's HEARTBEAT / EXTENDED_SYS_STATE
     row = dict(zip(TRUTH_COLUMNS, sim.truth_row()))
     assert (row["custom_mode"], row["landed_state"], row["fy_n"]) == (0x00060000, 2, 2.0)
+
+
+def test_the_magnetometer_and_barometer_for_hil_sensor_follow_the_attitude_and_the_height() -> None:
+    config = load_config(airframe="iris")
+    sim = HilSimulation(config, spawn_ned_m=(0.0, 0.0, -5.0))
+    sim.set_actuator_controls([hover_signal(config.vehicle)] * 4, armed=True)
+    sim.advance_to(0.5)
+    mags = np.array([sim.read_mag(0.01) for _ in range(2000)])
+    assert mags.mean(axis=0) == pytest.approx(config.mag.field_ned_gauss, abs=2e-4)  # level, nose north
+    pressure, altitude, _ = np.array([sim.read_baro(0.02) for _ in range(2000)]).mean(axis=0)
+    assert altitude == pytest.approx(config.baro.ground_altitude_amsl_m + 5.0, abs=0.1)
+    assert pressure == pytest.approx(isa_pressure_hpa(config.baro.ground_altitude_amsl_m + 5.0), abs=0.01)
+    # their noise streams are their own: reading them leaves the IMU's untouched
+    a, b = HilSimulation(config), HilSimulation(config)
+    b.read_mag(0.01)
+    b.read_baro(0.02)
+    assert a.read_imu(0.004) == b.read_imu(0.004)
+
+
+def test_the_imu_reads_the_mean_over_its_interval_so_a_touchdowns_deceleration_is_never_lost() -> None:
+    config = load_config(airframe="iris")
+    for key in ("accel_bias_m_s2", "gyro_bias_rad_s"):
+        config = override(config, "imu", key, (0.0, 0.0, 0.0))
+    for key in ("accel_noise_m_s2_per_sqrt_hz", "gyro_noise_rad_s_per_sqrt_hz"):
+        config = override(config, "imu", key, 0.0)
+    for phase_steps in range(4):  # whichever physics step of the 4 ms interval the impact falls on
+        sim = HilSimulation(config, spawn_ned_m=(0.0, 0.0, -0.3 - 0.001 * phase_steps))
+        sim.set_actuator_controls([0.0] * 4, armed=False)
+        delta_v = 0.0  # what an estimator integrating the readings makes of the fall: it ends at rest
+        for _ in range(150):  # 0.6 s: the 0.25 s fall, the impact, resting
+            sim.advance_to(sim.t_s + 0.004)
+            _, accel = sim.read_imu(0.004)
+            delta_v += (accel[2] + GRAVITY_M_S2) * 0.004
+        assert sim.quad.on_ground
+        assert delta_v == pytest.approx(0.0, abs=1e-9)  # the impact's -2.4 m/s is all there
