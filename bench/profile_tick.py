@@ -1,7 +1,7 @@
 """Where a tick's CPU goes: cProfile of the real daemon over a hover window, grouped by part.
 
 The daemon is the one bench/fleet_flight.py flies (real processes, UDP, the simulated fleet), in one
-process (`--workers 1`: a fleet's vehicles then share its batched estimator), started under this
+process (`--workers 1`), started under this
 module's `--daemon` wrapper, which profiles its main thread (the event loop) only between
 two signals the harness sends once every vehicle hovers (take-off and calibration stay out of it),
 timed by the thread's CPU clock (the event loop's idle wait costs nothing, a sendto what the kernel

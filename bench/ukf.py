@@ -24,7 +24,6 @@ import numpy as np
 
 from groundstation import config, frames
 from groundstation.estimation import ForceEstimator, ImuSample, StockUKF
-from groundstation.estimation.batch import FleetEstimator
 from groundstation.loop import ControlLoop
 from groundstation.types import LandedState, Mode, Pose, VehicleStatus
 from sim_bridge.dynamics import Quadrotor, hover_rotor_speed_rad_s, quat_wxyz_from_matrix
@@ -140,40 +139,6 @@ def run(steps: int = 2000) -> dict:
     out["max_rel_diff_cov"] = max(d[1] for d in diffs)
     out["equal"] = bool(out["max_rel_diff_mean"] <= TOLERANCE and out["max_rel_diff_cov"] <= TOLERANCE)
     return out
-
-
-def batch_cost(steps: int = 2000, vehicles: int = 16) -> dict:
-    """The fleet's batched step (estimation.batch.FleetEstimator) over `vehicles` filters on the same
-    flight: median µs per vehicle-step (predict + update, staging and taking included), and how far
-    its first filter ends up from StockUKF on that flight (the same measure as run())."""
-    cfg = config.load()
-    first, rows = flight(steps)
-    ests = [ForceEstimator(cfg.vehicle, cfg.estimator) for _ in range(vehicles)]
-    stock = StockUKF(cfg.vehicle, cfg.estimator)
-    for e in ests + [stock]:
-        e.initialize(first)
-    fleet, per_vehicle_s, worst = FleetEstimator(), [], (0.0, 0.0)
-    gc.collect()
-    gc.disable()
-    try:
-        for t_s, thrust, rates, pose, _ in rows:
-            w = tuple(rates.tolist())
-            start = time.perf_counter()
-            fleet.prefuse([(e, t_s, thrust, w, pose) for e in ests])
-            for e in ests:
-                e.predict(t_s, thrust, w)
-                e.update(pose)
-            per_vehicle_s.append((time.perf_counter() - start) / vehicles)
-            stock.predict(t_s, thrust, rates)
-            stock.update(pose)
-            sigma = np.sqrt(np.diag(stock.covariance))
-            worst = (max(worst[0], float(np.max(np.abs(ests[0]._x - stock._x) / (np.abs(stock._x) + 1e-3)))),
-                     max(worst[1], float(np.max(np.abs(ests[0].covariance - stock.covariance) / np.outer(sigma, sigma)))))
-    finally:
-        gc.enable()
-    return {"vehicles": vehicles, "steps": steps, "batched_us_per_vehicle": float(np.median(per_vehicle_s) * 1e6),
-            "batched_max_rel_diff_mean": worst[0], "batched_max_rel_diff_cov": worst[1],
-            "batched_equal": bool(max(worst) <= TOLERANCE)}
 
 
 def loop_step_cost(steps: int = 2000, seed: int = 0) -> dict:

@@ -5,11 +5,6 @@ Each vehicle has its own link, estimator, controller, admittance, switching and 
 UDP endpoint) and each obeys only its own sysid; the mocap stream is shared and demultiplexed by body name
 (`mocap.demux`). The fleet starts, takes off, lands, resumes and kills them together; a vehicle that
 fails does not stop the others from landing.
-
-The estimators' steps of one mocap frame run in one batched call (`estimation.batch.FleetEstimator`):
-the shared stream hands the fleet every pose of a wake-up first; each vehicle's loop says with what
-inputs its next step would predict and fuse it (`ControlLoop.fuse_inputs`), the batch computes
-and stages them all, and then each vehicle ticks as before, its estimator taking the staged step.
 """
 
 from __future__ import annotations
@@ -18,7 +13,6 @@ import asyncio
 from typing import Callable
 
 from groundstation.config import Config, ConfigError
-from groundstation.estimation.batch import FleetEstimator
 from groundstation.flightlog import FlightLog
 from groundstation.link.factory import open_fleet_links
 from groundstation.mocap.factory import open_fleet_adapters
@@ -53,11 +47,7 @@ def build(cfg: Config, link_kind: str = "mavlink", vehicle_url: str | None = Non
         if flight_log is not None and hasattr(link, "on_frame"):
             link.on_frame = flight_log.mavlink  # the raw MAVLink stream, both directions, into the flight's .tlog
         runtimes.append(Runtime(c, link, adapter, flight_log, sink))
-    fleet = Fleet(runtimes)
-    demux = getattr(adapters[0], "demux", None)
-    if demux is not None:
-        demux.on_frame = fleet.prefuse
-    return fleet
+    return Fleet(runtimes)
 
 
 def single_threaded_blas() -> None:
@@ -74,19 +64,6 @@ def single_threaded_blas() -> None:
 class Fleet:
     def __init__(self, runtimes: list[Runtime]):
         self.runtimes = runtimes
-        self.estimator = FleetEstimator()
-        self._by_body = {rt.cfg.mocap.body_name: rt for rt in runtimes}
-
-    def prefuse(self, poses) -> None:
-        """Batch the estimator steps the vehicles' next ticks will take for these poses (one each)."""
-        jobs = []
-        for pose in poses:
-            rt = self._by_body.get(pose.body)
-            inputs = rt.loop.fuse_inputs(pose) if rt is not None else None
-            if inputs is not None:
-                jobs.append((rt.loop.estimator, *inputs, pose))
-        if len(jobs) > 1:
-            self.estimator.prefuse(jobs)
 
     def __len__(self) -> int:
         return len(self.runtimes)

@@ -685,17 +685,6 @@ class ControlLoop:
         self.estimator.predict(now_s, self.thrust.accel_m_s2(u), w)
         self._est_t_s = now_s
 
-    def fuse_inputs(self, pose: Pose) -> tuple[float, float, tuple[float, float, float]] | None:
-        """What the next step(pose) will predict the estimator with before it fuses `pose`: (t_s,
-        thrust m/s², rates FRD), or None where it will not predict and update (a rejected, late or
-        first pose, accelerometer samples to fuse first). No side effects: a fleet computes these
-        predict + updates for all its vehicles in one batch (estimation.batch) before their steps."""
-        if (self._est_t_s is None or pose.t_s <= self._est_t_s or len(self.imu)
-                or self.gate.would_reject(pose)):
-            return None
-        u, w = self._history.mean(self._est_t_s, pose.t_s)
-        return pose.t_s, self.thrust.accel_m_s2(u), w
-
     def _fuse(self, pose: Pose) -> None:
         if self.gate.check(pose) is not None:
             return

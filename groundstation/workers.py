@@ -3,7 +3,7 @@
 One Python process holds a core at most; a fleet of 32 at 100 Hz needs both of a 2-core machine.
 The daemon the user starts becomes a supervisor: it shards `[[vehicles]]` (contiguous runs, vehicles
 on one shared link always together) over N worker processes, each a plain daemon (`daemon.run`) with
-its own vehicles' links, estimators (batched), flight logs (STEM-v<sysid>, as in one process) and
+its own vehicles' links, estimators, flight logs (STEM-v<sysid>, as in one process) and
 control socket (in a private folder), and is the one view of the whole fleet:
 
 - status and event lines: each worker's stdout and stderr, line by line, go out on the supervisor's

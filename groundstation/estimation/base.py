@@ -57,9 +57,6 @@ class ErrorStateUKF(abc.ABC):
                           + [estimator_cfg.attitude_noise_rad**2] * 3)
         self.set_accel_noise(estimator_cfg.accel_meas_noise_m_s2)
         self._t_s: float | None = None
-        self.version = 0  # counts the changes of the state: a staged step is for the state it was computed from
-        self._staged = None  # a predict + update computed ahead (stage()), until the calls it stands for
-        self._after_predict = None  # its update, once its predict was taken
 
     # ---- the two ways of doing the sigma-point arithmetic -----------------------------------
     @abc.abstractmethod
@@ -126,7 +123,6 @@ class ErrorStateUKF(abc.ABC):
 
     def initialize(self, pose: Pose, t_s: float | None = None) -> None:
         """Start from one pose at rest: zero velocity, rates, force and torque (t_s: pose time by default)."""
-        self.version += 1
         self._t_s = float(pose.t_s if t_s is None else t_s)
         self._q_ref = frames.quat_normalize(pose.q_frd_to_ned)
         self._x = np.zeros(N_STATE)
@@ -154,12 +150,6 @@ class ErrorStateUKF(abc.ABC):
             raise ValueError(f"predict to {t_s:.6f} s is before the filter time {self._t_s:.6f} s")
         rates_cmd = np.asarray(rates_cmd_frd_rad_s, float).reshape(3)
         thrust_cmd = float(thrust_m_s2)
-        staged, self._staged, self._after_predict = self._staged, None, None
-        if (staged is not None and staged.version == self.version
-                and staged.inputs == (t_s, thrust_cmd, tuple(rates_cmd.tolist()))):
-            self._take_predicted(staged, rates_cmd)
-            return
-        self.version += 1
         self._last_inputs = (thrust_cmd, rates_cmd)
         if self._thrust_eff_m_s2 is None:
             self._thrust_eff_m_s2 = thrust_cmd
@@ -181,9 +171,6 @@ class ErrorStateUKF(abc.ABC):
 
     def update(self, pose: Pose) -> UpdateResult:
         """Fuse a pose taken at the filter time (call predict(pose.t_s, …) first)."""
-        after, self._after_predict = self._after_predict, None
-        if after is not None and after[0].pose is pose and after[1] == self.version:
-            return self._take_updated(after[0])
         self._require_at(pose.t_s, "pose")
         z = self._measurement(pose)
         result = self._correct(lambda: self._update_moments(self._x, self._P, z), N_MEAS)
@@ -228,7 +215,6 @@ class ErrorStateUKF(abc.ABC):
     def _correct(self, moments, n_meas: int) -> UpdateResult:
         """Apply one measurement update, moments() -> (x, P, innovation, NIS), and the reset; when
         a covariance was not positive definite the filter is marked failed and the result is NaN."""
-        self.version += 1
         try:
             x, P, innovation, nis = moments()
         except np.linalg.LinAlgError:
@@ -261,7 +247,6 @@ class ErrorStateUKF(abc.ABC):
     def reset_force(self) -> None:
         """Forget the external force and torque (e.g. ground contact before take-off)."""
         self._require_initialized()
-        self.version += 1
         for block, sigma in ((FORCE, INITIAL_FORCE_SIGMA_N), (TORQUE, INITIAL_TORQUE_SIGMA_NM)):
             self._x[block] = 0.0
             self._P[block, :] = 0.0
@@ -272,7 +257,6 @@ class ErrorStateUKF(abc.ABC):
         """Add `delta_ned_n` to the force estimate, covariance unchanged: when the thrust model is
         corrected, the part of f̂ it explained moves out of the force states without a transient."""
         self._require_initialized()
-        self.version += 1
         self._x[FORCE] += np.asarray(delta_ned_n, float)
 
     def set_drag(self, drag_ns_per_m) -> None:
@@ -280,7 +264,6 @@ class ErrorStateUKF(abc.ABC):
         the next predict on: v̇ = g e3 − c R e3 + (f − D v)/m, so that f̂ is the external force only.
         Identified in flight; the state is kept (f̂ moves to the external force over the next steps)."""
         self._params = self._params.with_drag(drag_ns_per_m)
-        self.version += 1
         self._params_changed()
 
     def set_rate_time_constants(self, rate_time_constant_frd_s) -> None:
@@ -288,7 +271,6 @@ class ErrorStateUKF(abc.ABC):
         number; > 0), from the next predict on: ω̇ = (ω_cmd − ω)/T2 + I⁻¹τ per axis. Identified in
         flight from commanded against measured body rates."""
         self._params = self._params.with_rate_time_constants(rate_time_constant_frd_s)
-        self.version += 1
         self._params_changed()
 
     def set_accel_noise(self, sigma_frd_m_s2) -> None:
@@ -317,26 +299,6 @@ class ErrorStateUKF(abc.ABC):
         return EstimatorState(*self._snapshot_fields(self._t_s, self._x, self._q_ref),
                               force_sigma_n=force_sigma, nis=self._nis, healthy=healthy,
                               imu_nis=self._imu_nis)
-
-    # ---- a step computed ahead (estimation.batch.FleetEstimator) ---------------------------
-    def stage(self, staged) -> None:
-        """Hold `staged` (batch.Staged): the next predict with its inputs takes its predicted state,
-        and the update with its pose right after that its updated one, instead of computing them."""
-        self._staged = staged
-
-    def _take_predicted(self, staged, rates_cmd: np.ndarray) -> None:
-        self._x, self._P, self._q_ref, thrust_eff, thrust_mean = staged.predicted
-        self._thrust_eff_m_s2, self._thrust_input_m_s2 = thrust_eff, thrust_mean
-        self._last_inputs = (staged.inputs[1], rates_cmd)
-        self._t_s = float(staged.inputs[0])
-        self.version += 1
-        self._after_predict = (staged, self.version)
-
-    def _take_updated(self, staged) -> UpdateResult:
-        self._x, self._P, self._q_ref = staged.updated
-        self._nis = staged.result.nis
-        self.version += 1
-        return staged.result
 
     # ---- helpers ----------------------------------------------------------------------------
     def _snapshot(self, t_s: float, x: np.ndarray, q_ref: np.ndarray) -> PredictedState:

@@ -99,13 +99,6 @@ class PoseQueue:
     async def get(self) -> Pose:
         return await self._queue.get()
 
-    def take_all(self) -> list[Pose]:
-        """Every pose waiting, oldest first, taken out."""
-        poses = []
-        while not self._queue.empty():
-            poses.append(self._queue.get_nowait())
-        return poses
-
     def take(self) -> Pose | None:
         """The oldest pose waiting, taken out (None if none): for a consumer called directly from the
         socket callback (see SimMocap.set_consumer), the same newest-wins poses `get` would hand out."""

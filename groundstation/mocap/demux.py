@@ -26,9 +26,6 @@ class MocapDemux:
         self._running = False
         self._start_lock = asyncio.Lock()
         self._open = 0
-        # sees the poses of one wake-up of the stream (a fleet's frame) before they go to the views
-        # one by one: the fleet's batched estimator step (fleet.Fleet)
-        self.on_frame: Callable[[list[Pose]], None] | None = None
 
     def view(self, body: str) -> "BodyView":
         if body in self._views:
@@ -45,8 +42,6 @@ class MocapDemux:
                 set_consumer = getattr(self.adapter, "set_consumer", None)
                 if set_consumer is not None:
                     set_consumer(self._dispatch)
-                    if hasattr(self.adapter, "set_frame_consumer"):
-                        self.adapter.set_frame_consumer(self._frame)
                 else:
                     self._task = asyncio.create_task(self._pump())
 
@@ -60,10 +55,6 @@ class MocapDemux:
             else:
                 self.adapter.set_consumer(None)
             self.adapter.close()
-
-    def _frame(self, poses: list[Pose]) -> None:
-        if self.on_frame is not None:
-            self.on_frame([p for p in poses if p.body in self._views])
 
     def _dispatch(self, pose: Pose) -> None:
         view = self._views.get(pose.body)
@@ -82,7 +73,7 @@ class BodyView:
         self.body = body
         self.stats = MocapStats()
         self.forwards_as_vision = getattr(demux.adapter, "forwards_as_vision", True)
-        self.demux = demux
+        self._demux = demux
         self._queue = PoseQueue()
         self._started = False
         self._consumer: Callable[[Pose], None] | None = None
@@ -93,13 +84,13 @@ class BodyView:
         self._consumer = consumer
 
     async def start(self) -> None:
-        await self.demux._start()
+        await self._demux._start()
         self._started = True
 
     def close(self) -> None:
         if self._started:
             self._started = False
-            self.demux._release()
+            self._demux._release()
 
     def _put(self, pose: Pose) -> None:
         latency = pose.received_s - pose.t_s
@@ -112,7 +103,7 @@ class BodyView:
     @property
     def shared_stats(self) -> MocapStats:
         """The stream's own counters (malformed packets, foreign bodies, gaps), for all bodies."""
-        return self.demux.adapter.stats
+        return self._demux.adapter.stats
 
     def __aiter__(self):
         return self

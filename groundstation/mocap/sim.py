@@ -74,7 +74,6 @@ class SimMocap:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._last_seq: dict[str, int] = {}
         self._consumer: Callable[[Pose], None] | None = None
-        self._frame_consumer: Callable[[list[Pose]], None] | None = None
         self._offset_s: float | None = None  # monotonic − UNIX time, held (CLOCK_OFFSET_HOLD_S)
 
     def set_consumer(self, consumer: Callable[[Pose], None] | None) -> None:
@@ -82,11 +81,6 @@ class SimMocap:
         read (the same newest-wins poses the async iterator gives), instead of through the iterator:
         no queue hop and task switch per pose (~10 µs and a little latency); None: back to the iterator."""
         self._consumer = consumer
-
-    def set_frame_consumer(self, consumer: Callable[[list[Pose]], None] | None) -> None:
-        """With a consumer: `consumer(poses)` first sees all the poses of one wake-up (a fleet's frame:
-        every body's datagram arrives at once), before they go to the consumer one by one."""
-        self._frame_consumer = consumer
 
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -111,13 +105,9 @@ class SimMocap:
 
     def _on_readable(self) -> None:
         self._read_datagrams()
-        if self._consumer is None:
-            return
-        poses = self._queue.take_all()
-        if self._frame_consumer is not None and len(poses) > 1:
-            self._frame_consumer(poses)
-        for pose in poses:
-            if self._consumer is None:  # re-read: a consumer that fails detaches itself
+        while self._consumer is not None:  # re-read: a consumer that fails detaches itself
+            pose = self._queue.take()
+            if pose is None:
                 break
             self._consumer(pose)
 
