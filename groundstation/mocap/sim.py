@@ -27,6 +27,16 @@ TIMESPEC = struct.Struct("@qq")  # struct timespec of SO_TIMESTAMPNS: seconds, n
 ANCILLARY_BYTES = socket.CMSG_SPACE(TIMESPEC.size)
 MAX_DATAGRAMS_PER_WAKEUP = 256  # a fleet's frame is one datagram per body
 RCVBUF_BYTES = 1 << 20
+# The capture times come on the UNIX clock and are mapped onto the monotonic one by their offset.
+# Read anew for every datagram, that offset jitters by a few hundred ns, and so would every interval
+# between two poses: held while it stays within this, the intervals are the sender's exactly (the
+# estimator then finds what it computed for an interval in its cache). NTP slews the UNIX clock by
+# at most 0.5 ms/s, so the offset is renewed within ~0.1 s of any slew, at once after a step.
+CLOCK_OFFSET_HOLD_S = 50e-6
+# A datagram a parent daemon relayed to its worker (workers.MocapRelay) ends with when the parent's
+# socket received it, so that the tick latency still starts at the first socket.
+RELAY_TRAILER = struct.Struct("<4sd")
+RELAY_MAGIC = b"GSRL"
 
 
 def parse(datagram: bytes) -> tuple[str, int, float, bool, np.ndarray, np.ndarray]:
@@ -53,8 +63,9 @@ class SimMocap:
 
     forwards_as_vision = True
 
-    def __init__(self, address: str, bodies: str | Sequence[str]):
+    def __init__(self, address: str, bodies: str | Sequence[str], relayed: bool = False):
         self.bind = split_address(address, "0.0.0.0")
+        self.relayed = relayed  # datagrams carry the parent's arrival time (RELAY_TRAILER)
         self.body_names = body_names(bodies)
         self._wanted = frozenset(self.body_names)
         self.stats = MocapStats()
@@ -63,6 +74,7 @@ class SimMocap:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._last_seq: dict[str, int] = {}
         self._consumer: Callable[[Pose], None] | None = None
+        self._offset_s: float | None = None  # monotonic − UNIX time, held (CLOCK_OFFSET_HOLD_S)
 
     def set_consumer(self, consumer: Callable[[Pose], None] | None) -> None:
         """Hand the poses to `consumer` from the socket callback, once the wake-up's datagrams are
@@ -109,15 +121,23 @@ class SimMocap:
                 self.stats.bad_packets += 1
                 return
             mono, unix = time.monotonic(), time.time()
-            arrival = mono
+            offset = self._offset_s
+            if offset is None or abs(mono - unix - offset) > CLOCK_OFFSET_HOLD_S:
+                offset = self._offset_s = mono - unix
+            arrival_unix = unix
             for level, kind, value in ancdata:
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= TIMESPEC.size:
                     sec, nsec = TIMESPEC.unpack_from(value)
-                    arrival = mono - max(unix - (sec + 1e-9 * nsec), 0.0)
-            self.datagram_received(data, arrival, unix - (mono - arrival))
+                    arrival_unix = min(sec + 1e-9 * nsec, unix)
+            if self.relayed and len(data) >= RELAY_TRAILER.size:
+                magic, first_arrival = RELAY_TRAILER.unpack_from(data, len(data) - RELAY_TRAILER.size)
+                if magic == RELAY_MAGIC:
+                    data, arrival_unix = data[:-RELAY_TRAILER.size], min(first_arrival, arrival_unix)
+            self.datagram_received(data, arrival_unix + offset, arrival_unix)
 
     def datagram_received(self, data: bytes, arrival_s: float, arrival_unix_s: float) -> None:
-        """One datagram that arrived at `arrival_s` (monotonic) = `arrival_unix_s` (UNIX time)."""
+        """One datagram that arrived at `arrival_s` (monotonic) = `arrival_unix_s` (UNIX time); its
+        capture time is mapped with the same offset (`arrival_s − arrival_unix_s`)."""
         try:
             name, seq, t_unix, valid, pos, q = parse(data)
         except (ValueError, UnicodeDecodeError, struct.error):
@@ -135,7 +155,7 @@ class SimMocap:
         self._last_seq[name] = seq
         latency = arrival_unix_s - t_unix
         self.stats.record(arrival_s, latency)
-        self._queue.put(Pose(arrival_s - latency, pos, q, name, arrival_s))
+        self._queue.put(Pose(t_unix + (arrival_s - arrival_unix_s), pos, q, name, arrival_s))
 
     def __aiter__(self):
         return self
