@@ -33,7 +33,8 @@ def test_demo_push_over_udp_between_processes(tmp_path):
     assert image[..., :3].std() > 0.05  # drawn, not blank
 
     # the vehicle's attitude and position streams, not flown on, came down to [link] telemetry_hz
-    assert "telemetry ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU at 10 Hz" in events
+    # (HIGHRES_IMU stays: the accelerometer is fused by default)
+    assert "telemetry ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED at 10 Hz" in events
     from pymavlink import mavutil
 
     tlog = mavutil.mavlink_connection(str(next(tmp_path.glob("demo-*/flight.tlog"))), dialect="common")

@@ -181,8 +181,7 @@ async def test_a_px4_that_falls_behind_is_waited_for_at_most_the_timeout_then_no
     try:
         _, first = await px4.next()
         px4.reply(first)
-        _, silent = await px4.next()  # awaited, and not answered: PX4 did not get the CPU
-        t0 = time.monotonic()
+        t0, silent = await px4.next()  # awaited, and not answered: PX4 did not get the CPU
         received = []
         while time.monotonic() - t0 < 0.3:
             received.append(await px4.next())
