@@ -492,8 +492,9 @@ class ControlLoop:
             self.admittance.track(self._descent.at(now_s))
             fraction = self.thrust.accel_m_s2(self._last_cmd.thrust_norm) / frames.GRAVITY_M_S2
             landed_flag = vehicle.landed_state == LandedState.ON_GROUND
+            up = -float(force[2]) / (self.mass_kg * frames.GRAVITY_M_S2)
             if self._touchdown.update(now_s, float(st.position_ned_m[2]), float(st.velocity_ned_m_s[2]),
-                                      fraction) or (landed_flag and now_s - self._phase_t0 > 1.0):
+                                      fraction, up) or (landed_flag and now_s - self._phase_t0 > 1.0):
                 self._set_mode(now_s, Mode.LANDED, "touchdown")
 
     def _turn_by_hand(self, now_s: float, dt: float) -> None:

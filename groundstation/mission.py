@@ -119,18 +119,26 @@ class Descent:
 
 
 class TouchdownDetector:
-    """Landed when the vehicle is near the floor it took off from, barely moving vertically, and the
-    controller has run the thrust down — for `hold_s` in a row."""
+    """Landed when, for `hold_s` in a row, the controller has run the thrust down and either
+    - the vehicle is near the floor it took off from and barely moving vertically, or
+    - the floor is seen carrying it: under half the hover thrust it does not sink, and the estimator
+      reads an upward external force that makes up the weight the thrust no longer carries.
+    The second holds where the pose's height is not the floor's (a GNSS/baro-grade pose that reads
+    0.1-0.7 m on the ground, as PX4 SIH's EKF2 does), and the vehicle's own land detector is silent."""
 
     def __init__(self, floor_z_ned_m: float, hold_s: float = 0.5):
         self.floor_z = floor_z_ned_m
         self.hold_s = hold_s
         self._since: float | None = None
 
-    def update(self, t_s: float, z_ned_m: float, vz_ned_m_s: float, thrust_fraction_of_hover: float) -> bool:
-        resting = (z_ned_m > self.floor_z - 0.08 and abs(vz_ned_m_s) < 0.1
-                   and thrust_fraction_of_hover < 0.8)
-        if not resting:
+    def update(self, t_s: float, z_ned_m: float, vz_ned_m_s: float, thrust_fraction_of_hover: float,
+               upward_force_fraction_of_weight: float = 0.0) -> bool:
+        """`upward_force_fraction_of_weight`: the estimated external force up (−f̂_z, NED) over m·g."""
+        at_floor = (z_ned_m > self.floor_z - 0.08 and abs(vz_ned_m_s) < 0.1
+                    and thrust_fraction_of_hover < 0.8)
+        carried = (thrust_fraction_of_hover < 0.5 and abs(vz_ned_m_s) < 0.3
+                   and thrust_fraction_of_hover + upward_force_fraction_of_weight > 0.8)
+        if not (at_floor or carried):
             self._since = None
             return False
         if self._since is None:
