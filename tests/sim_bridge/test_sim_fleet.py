@@ -230,8 +230,10 @@ def test_mocap_rate_360_hz_keeps_its_average_and_true_capture_times(mocap_socket
             c.close()
     for name in ("quad1", "quad2"):
         got = [(arrival, f) for arrival, f in frames if f["name"] == name]
+        # paced by the wall clock (loosely: under the suite's load a process can starve ~0.2 s);
+        # the rate itself is judged on the capture times below
         rate_hz = (len(got) - 1) / (got[-1][0] - got[0][0])
-        assert rate_hz == pytest.approx(360.0, abs=5.0)
+        assert rate_hz == pytest.approx(360.0, rel=0.15)
         # captured on the 1 kHz physics steps at or after each k / 360 s: 2 or 3 ms apart, 1/360 s on average
         captures = [f["t_capture"] for _, f in got]
         gaps_ms = {round((b - a) * 1000.0, 3) for a, b in zip(captures, captures[1:])}
