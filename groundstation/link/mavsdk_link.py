@@ -98,6 +98,10 @@ class MavsdkLink:
         self._offboard_now: Offboard | None = None
         self._direct_now: MavlinkDirect | None = None
         self._tasks: list[asyncio.Task] = []
+        # MAVSDK's parameter client works through one request at a time: asked all at once, the later
+        # ones spent their timeout queued behind the others (under load 7 of 8 timed out). One at a
+        # time here, each with its whole timeout.
+        self._param_turn = asyncio.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
         self.mavsdk_flight_mode = None  # MAVSDK's own reading of the mode (telemetry.FlightMode)
         self.attitude_q = None  # latest telemetry: Quaternion (w, x, y, z, timestamp_us), body FRD → NED
@@ -301,14 +305,16 @@ class MavsdkLink:
         return await self._try(self._action.land)
 
     async def read_param(self, name: str, timeout_s: float = 3.0) -> float | None:
-        try:
-            return float(await asyncio.wait_for(self._param.get_param_float(name), timeout_s))
-        except (ParamError, asyncio.TimeoutError):
-            return None
+        async with self._param_turn:
+            try:
+                return float(await asyncio.wait_for(self._param.get_param_float(name), timeout_s))
+            except (ParamError, asyncio.TimeoutError):
+                return None
 
     async def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> bool:
-        try:
-            await asyncio.wait_for(self._param.set_param_float(name, float(value)), timeout_s)
-            return True
-        except (ParamError, asyncio.TimeoutError):
-            return False
+        async with self._param_turn:
+            try:
+                await asyncio.wait_for(self._param.set_param_float(name, float(value)), timeout_s)
+                return True
+            except (ParamError, asyncio.TimeoutError):
+                return False

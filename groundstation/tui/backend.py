@@ -99,15 +99,21 @@ class DaemonClient:
         sock.settimeout(IO_TIMEOUT_S)
         self._sock = sock
         self._write({"type": "hello", "role": self.asked_role})
+        # the server sends hello, then the history (one line of ~20 kB, which may come in a later read
+        # than the hello): both are taken here, so a screen made right after connect() has its plot
         hello, rest = None, []
-        while hello is None:
+        while hello is None or not any(m.get("type") == "history" for m in rest):
             if time.monotonic() > deadline + IO_TIMEOUT_S:
-                raise ConnectionError(f"{self.path}: no hello from the ground station")
+                what = "hello" if hello is None else "history"
+                raise ConnectionError(f"{self.path}: no {what} from the ground station")
             msgs = self._read()
-            for i, msg in enumerate(msgs):
-                if msg.get("type") == "hello":
-                    hello, rest = msg, msgs[i + 1:]  # what came with it: the history, recent events
-                    break
+            if hello is None:
+                for i, msg in enumerate(msgs):
+                    if msg.get("type") == "hello":
+                        hello, rest = msg, msgs[i + 1:]  # what came with it: the history, recent events
+                        break
+            else:
+                rest.extend(msgs)
         self._on_hello(hello)
         for msg in rest:
             self._dispatch(msg)
