@@ -27,7 +27,7 @@ duration_s = 2.0
 force_n = [1.0, 0.0, 0.0]
 ramp_s = 0.2
 """
-DURATION_S = 25.0  # land 25 s after the daemon starts: take-off, calibration, the push, a 10 s hold
+DURATION_S = 22.0  # land 22 s after the daemon starts: take-off, identification, calibration, the push, a 6 s hold
 
 
 @pytest.mark.parametrize("peer", [["--link", "mavsdk"], ["--mocap", "qualisys"], ["--mocap", "natnet"],

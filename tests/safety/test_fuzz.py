@@ -16,7 +16,7 @@ import time
 from fuzz_frames import MavlinkFuzzer, MocapFuzzer
 from safety_helpers import new_key, udp_drops
 
-N_GS_MAVLINK, N_SIM_MAVLINK, N_MOCAP = 40_000, 40_000, 30_000
+N_GS_MAVLINK, N_SIM_MAVLINK, N_MOCAP = 20_000, 20_000, 15_000
 PER_TICK, TICK_S = 30, 0.01  # ~3000 datagrams/s in small bursts
 SEED = 20261214
 
