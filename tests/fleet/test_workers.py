@@ -58,7 +58,8 @@ def _worker_pids(tmp_path) -> dict[int, int]:
     return {int(k): int(pid) for k, pid in re.findall(r"worker (\d) \(pid (\d+)", text)}
 
 
-def test_two_workers_fly_the_fleet_as_one_daemon(procs, tmp_path):
+def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_others_flying(procs, tmp_path):
+    """(SIGINT landing all vehicles with exit 0 under workers: tests/fleet/test_fleet_flight.py.)"""
     daemon, seen = _fly(procs, tmp_path)
     assert sorted(seen) == [1, 2, 3, 4]  # every vehicle's status line comes out of the one daemon
     pids = _worker_pids(tmp_path)
@@ -87,17 +88,8 @@ def test_two_workers_fly_the_fleet_as_one_daemon(procs, tmp_path):
         assert not refused.ok and refused.text
     finally:
         client.close()
-    daemon.send_signal(signal.SIGINT)  # every worker lands its vehicles
-    daemon.communicate(timeout=60)
-    assert daemon.returncode == 0
-    for k in range(1, N + 1):
-        log = flightlog.read(next(tmp_path.glob(f"flight-*-v{k}.csv")))
-        assert log["mode"][-1] == "landed"
 
-
-def test_a_killed_worker_leaves_its_vehicles_to_their_failsafe_and_the_others_fly_on(procs, tmp_path):
-    daemon, _ = _fly(procs, tmp_path)
-    pids = _worker_pids(tmp_path)
+    # one flight for both (a fleet's take-off is most of the time): a worker killed in flight
     killed_at = time.monotonic()
     os.kill(pids[2], signal.SIGKILL)  # worker 2 flies vehicles 3 and 4
     # vehicles 1 and 2 go on holding, their worker ticking, for 8 s after the kill
