@@ -48,7 +48,7 @@ from sim_bridge.params import SimConfig
 from sim_bridge.scenario import Scenario
 from sim_bridge.simulation import HilSimulation
 from sim_bridge.truthlog import TruthLog
-from sim_bridge.vehicle import HAND_HOLD_S, HOME_LAT_DEG_E7, HOME_LON_DEG_E7, mavlink, parse_hand_datagram
+from sim_bridge.vehicle import HOME_LAT_DEG_E7, HOME_LON_DEG_E7, mavlink, read_hand_port
 
 HIL_SENSOR_ACCEL = 0b111
 HIL_SENSOR_GYRO = 0b111 << 3
@@ -454,21 +454,9 @@ class HilSimulator:
 
     # ---- the hand -------------------------------------------------------------------------------
     def _on_hand_readable(self) -> None:
-        for _ in range(MAX_HAND_DATAGRAMS_PER_WAKEUP):
-            try:
-                data = self._hand_sock.recv(2048)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.stats["hand_bad_packets"] += 1
-                return
-            force = parse_hand_datagram(data)
-            if force is None:
-                self.stats["hand_bad_packets"] += 1
-                continue
-            self.stats["hand_datagrams"] += 1
-            self.sim.set_manual_force(force)
-            self._hand_until_s = self.sim.t_s + HAND_HOLD_S
+        until = read_hand_port(self._hand_sock, self.stats, self.sim, MAX_HAND_DATAGRAMS_PER_WAKEUP)
+        if until is not None:
+            self._hand_until_s = until
 
     def summary(self) -> str:
         """One line of the lockstep's counters."""

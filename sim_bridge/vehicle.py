@@ -106,6 +106,29 @@ def parse_hand_datagram(data: bytes) -> tuple[float, float, float] | None:
     return force
 
 
+def read_hand_port(sock, stats: dict, sim, max_datagrams: int) -> float | None:
+    """Read the hand datagrams waiting on `sock` (counted in `stats`, malformed ones dropped) and put
+    the newest force on `sim`; the simulated time until which it holds (HAND_HOLD_S), or None if
+    none was valid."""
+    until = None
+    for _ in range(max_datagrams):
+        try:
+            data = sock.recv(2048)
+        except (BlockingIOError, InterruptedError):
+            break
+        except OSError:
+            stats["hand_bad_packets"] += 1
+            break
+        force = parse_hand_datagram(data)
+        if force is None:
+            stats["hand_bad_packets"] += 1
+            continue
+        stats["hand_datagrams"] += 1
+        sim.set_manual_force(force)
+        until = sim.t_s + HAND_HOLD_S
+    return until
+
+
 def encode_param_value(value: float | int, param_type: int) -> float:
     """PX4 encodes params bytewise: an INT32's four bytes are sent as the float's four bytes."""
     if param_type == mavlink.MAV_PARAM_TYPE_INT32:
@@ -306,21 +329,9 @@ class SimVehicle:
     # --- the hand port ------------------------------------------------------------------------
     def _on_hand_readable(self) -> None:
         self._sync()
-        for _ in range(MAX_MESSAGES_PER_WAKEUP):
-            try:
-                data = self._hand_sock.recv(2048)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.stats["hand_bad_packets"] += 1
-                return
-            force = parse_hand_datagram(data)
-            if force is None:
-                self.stats["hand_bad_packets"] += 1
-                continue
-            self.stats["hand_datagrams"] += 1
-            self.sim.set_manual_force(force)
-            self._hand_until_s = self.sim.t_s + HAND_HOLD_S
+        until = read_hand_port(self._hand_sock, self.stats, self.sim, MAX_MESSAGES_PER_WAKEUP)
+        if until is not None:
+            self._hand_until_s = until
 
     # --- time ---------------------------------------------------------------------------------
     def _sync(self) -> None:
