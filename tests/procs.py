@@ -167,6 +167,28 @@ def weighed_sets() -> list[str]:
 WEIGHED = weighed_sets()
 
 
+PUSH_SHORT = """\
+name = "push_short"
+description = "push_x shortened: one 1 N +x push for 2 s (0.2 s ramps), 11 s after take-off"
+time_reference = "takeoff"
+duration_s = 17.0
+
+[[push]]
+start_s = 11.0
+duration_s = 2.0
+force_n = [1.0, 0.0, 0.0]
+ramp_s = 0.2
+"""
+PUSH_SHORT_DURATION_S = 22.0  # land 22 s after the daemon starts: take-off, identification, calibration, the push, a 6 s hold
+
+
+def push_short_scenario(folder: Path) -> Path:
+    """push_x shortened, for flights whose subject is not the push's length: written into `folder`."""
+    path = folder / "push_short.toml"
+    path.write_text(PUSH_SHORT)
+    return path
+
+
 def assert_good_push_flight(report: dict, events: str) -> None:
     """What a demo flight with one 1 N push must show (issue numbers, from the report)."""
     import pytest

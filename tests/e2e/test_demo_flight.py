@@ -1,18 +1,20 @@
 """The README's main job, in real time: `groundstation demo` with the simulated vehicle in its own
-process, MAVLink 2 and mocap over UDP, a 1 N push, measured against the simulator's truth."""
+process, MAVLink 2 and mocap over UDP, a 1 N push (push_x shortened: the push's length is not what
+this checks), measured against the simulator's truth."""
 
 import json
 import subprocess
 import sys
 
 
-from procs import REPO, assert_good_push_flight, free_udp_port
+from procs import PUSH_SHORT_DURATION_S, REPO, assert_good_push_flight, free_udp_port, push_short_scenario
 
 
 def test_demo_push_over_udp_between_processes(tmp_path):
     report = tmp_path / "report.json"
     res = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "demo", "--headless", "--scenario", "push_x",
+        [sys.executable, "-m", "groundstation.cli", "demo", "--headless",
+         "--scenario", str(push_short_scenario(tmp_path)), "--duration", str(PUSH_SHORT_DURATION_S),
          "--report", str(report), "--mavlink-port", str(free_udp_port()), "--mocap-port", str(free_udp_port()),
          "--set", f"log.dir='{tmp_path}'"],
         capture_output=True, text=True, timeout=120, cwd=REPO)

@@ -1,8 +1,8 @@
 """The foundation's end-to-end flight (tests/e2e/test_demo_flight.py, same assertions) on the real
 peers: `--link mavsdk`, and `--mocap qualisys | natnet | vehicle`, i.e. the simulated vehicle's pose
 through the real qtm-rt and natnet client libraries and its own telemetry. Two processes, real
-UDP/TCP on loopback. To save time the scenario is push_x shortened (one 1 N push of 2 s at 7 s,
-landing 21 s after start); each report is also written to the test's tmp dir and printed.
+UDP/TCP on loopback. To save time the scenario is push_x shortened
+(procs.push_short_scenario); each report is also written to the test's tmp dir and printed.
 
 And the MAVSDK-only client (tests/peers/mavsdk_offboard_flight.py) flying the simulated vehicle.
 """
@@ -13,33 +13,18 @@ import sys
 
 import pytest
 from peer_helpers import REPO, free_port
-from procs import assert_good_push_flight
-
-SCENARIO = """\
-name = "push_short"
-description = "push_x shortened: one 1 N +x push for 2 s (0.2 s ramps), 11 s after take-off"
-time_reference = "takeoff"
-duration_s = 17.0
-
-[[push]]
-start_s = 11.0
-duration_s = 2.0
-force_n = [1.0, 0.0, 0.0]
-ramp_s = 0.2
-"""
-DURATION_S = 22.0  # land 22 s after the daemon starts: take-off, identification, calibration, the push, a 6 s hold
+from procs import PUSH_SHORT_DURATION_S, assert_good_push_flight, push_short_scenario
 
 
 @pytest.mark.parametrize("peer", [["--link", "mavsdk"], ["--mocap", "qualisys"], ["--mocap", "natnet"],
                                   ["--mocap", "vehicle"]], ids=lambda p: " ".join(p))
 def test_demo_flight_on_real_peers(tmp_path, peer):
-    scenario = tmp_path / "push_short.toml"
-    scenario.write_text(SCENARIO)
+    scenario = push_short_scenario(tmp_path)
     report = tmp_path / "report.json"
     res = subprocess.run(
         [sys.executable, "-m", "groundstation.cli", "demo", "--headless", "--scenario", str(scenario),
          "--report", str(report), "--mavlink-port", str(free_port()), "--mocap-port", str(free_port()),
-         "--duration", str(DURATION_S), "--set", f"log.dir='{tmp_path}'", *peer],
+         "--duration", str(PUSH_SHORT_DURATION_S), "--set", f"log.dir='{tmp_path}'", *peer],
         capture_output=True, text=True, timeout=120, cwd=REPO)
     print(" ".join(peer), res.stdout[res.stdout.find("take-off"):])
     assert res.returncode == 0, res.stderr[-3000:]
