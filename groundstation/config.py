@@ -39,6 +39,7 @@ class VehicleConfig:
     hover_thrust: float = _range(0.05, 0.95)
     motor_time_constant_s: float = _range(0.0, 1.0, open_lo=True)
     rate_time_constant_s: Vec3 = _range(0.0, 1.0, open_lo=True, one_for_all=True)  # T2 per body FRD axis
+    command_delay_s: float = _range(0.0, 0.2)  # dead time from a command sent to the vehicle's response
     drag_ns_per_m: Vec3 = _range(0.0, 100.0)  # the vehicle's own linear drag per world NED axis
 
 

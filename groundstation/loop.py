@@ -9,7 +9,6 @@ the daemon, the TUI, the tests, the analysis and the benchmarks all drive this s
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -23,7 +22,7 @@ from groundstation.control.position import PositionController, Reference, attitu
 from groundstation.control.switching import SwitchingRule
 from groundstation.control.torque_compensation import TorqueCompensation
 from groundstation.control.yaw_admittance import YawAdmittance
-from groundstation.estimation import ForceEstimator, ImuQueue, ImuSample
+from groundstation.estimation import CommandHistory, ForceEstimator, ImuQueue, ImuSample
 from groundstation.identification import flight_id
 from groundstation.identification.hover import HoverTracker
 from groundstation.identification.thrust_curve import ThrustCurve
@@ -84,40 +83,6 @@ class LoopStatus:
     admittance_note: str  # why the admittance is off, when the operator did not turn it off
 
 
-class CommandHistory:
-    """Commands as sent, piecewise constant, so the estimator can use their exact time average."""
-
-    def __init__(self):
-        # rates as a tuple of floats: mean() runs every tick, and numpy on 3-vectors costs more
-        # than the arithmetic (the same operations in the same order: the same numbers)
-        self._items: deque[tuple[float, float, tuple[float, float, float]]] = deque()
-
-    def append(self, t_s: float, thrust_norm: float, rates_frd_rad_s) -> None:
-        rates = rates_frd_rad_s.tolist() if isinstance(rates_frd_rad_s, np.ndarray) else rates_frd_rad_s
-        self._items.append((t_s, thrust_norm, tuple(float(v) for v in rates)))
-
-    def mean(self, t0_s: float, t1_s: float) -> tuple[float, tuple[float, float, float]]:
-        """Time-average of (thrust_norm, rates) over [t0, t1]; drops what is older than t0."""
-        items = self._items
-        while len(items) > 1 and items[1][0] <= t0_s:
-            items.popleft()
-        if not items or t1_s <= t0_s:
-            return (items[-1][1], items[-1][2]) if items else (0.0, (0.0, 0.0, 0.0))
-        thrust, rx, ry, rz, total = 0.0, 0.0, 0.0, 0.0, 0.0
-        last = len(items) - 1
-        for i, (t, u, (wx, wy, wz)) in enumerate(items):
-            start = max(t, t0_s) if i else t0_s
-            end = items[i + 1][0] if i < last else t1_s
-            span = min(end, t1_s) - start
-            if span > 0:
-                thrust += u * span
-                rx, ry, rz = rx + wx * span, ry + wy * span, rz + wz * span
-                total += span
-        if total > 0:
-            return thrust / total, (rx / total, ry / total, rz / total)
-        return items[-1][1], items[-1][2]
-
-
 class ControlLoop:
     def __init__(self, cfg: Config, sent: Callable[[Command | None], Command | None] | None = None):
         """`sent`: what the vehicle was sent, given what a tick decided (None: nothing); the
@@ -138,7 +103,7 @@ class ControlLoop:
         self._torque_compensation = TorqueCompensation(cfg.controller.torque_compensation_time_constant_s,
                                                        cfg.controller.torque_compensation_max_rad_s)
         self.force_offset_ned_n = np.zeros(3)
-        self._history = CommandHistory()
+        self._history = CommandHistory(cfg.vehicle.command_delay_s)
         self.imu = ImuQueue(cfg.estimator)  # accelerometer samples waiting for the pose after them
         self._imu_residuals: list[np.ndarray] = []  # in the hover calibration: the accelerometer's bias and noise
         self._imu_bias = np.zeros(3)  # body FRD m/s², measured in the hover calibration
@@ -464,7 +429,9 @@ class ControlLoop:
             self._speculate(now_s, listening and self.switching.counting_entry)
             desired = self._desired_now = self._desired(now_s)
             if self.mode == Mode.INTERACTION or self._speculating:
-                self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), desired)
+                cancelled = force / self.cfg.vehicle.mass_kg if self.cfg.controller.force_compensation else None
+                self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), desired,
+                                      cancelled)
             elif self._springing_back:  # K > 0: eq. (3) with nobody pushing brings it back onto Λd
                 self.admittance.admit(dt, np.zeros(3), desired)
                 if self._on_trajectory(desired):
@@ -662,6 +629,14 @@ class ControlLoop:
                  for i, (T, r) in enumerate(zip(result.rate_time_constants_s, result.rate_fit_r2))]
         self.estimator.set_rate_time_constants(np.array(rates))
         self._torque_to_rate = np.array(rates) / np.asarray(self.cfg.vehicle.inertia_kg_m2)
+        # roll and pitch answer through the same link and autopilot as the thrust (yaw's slow
+        # loop fits a delay that is its own); the estimator then models the identified response
+        delays = [d for d, r in zip(result.rate_delays_s[:2], result.rate_fit_r2[:2])
+                  if d is not None and r is not None and r > RATE_FIT_MIN_R2]
+        if len(delays) == 2:
+            self._history.delay_s = min(delays)
+            self.events.append((now_s, f"command delay {min(delays) * 1e3:.0f} ms (the roll/pitch rate loop's, "
+                                       "identified): the estimator applies each command that much later"))
 
     def on_imu(self, sample: ImuSample) -> None:
         """An accelerometer sample (our clock, body FRD m/s²): fused in time order with the poses."""

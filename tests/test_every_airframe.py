@@ -35,24 +35,31 @@ def test_the_ground_station_identifies_what_it_was_not_told(flown):
     assert ls.loop.thrust.gain_m_s2(ls.loop.hover_thrust) == pytest.approx(true["gain"], rel=0.05), name
     drag = ident.drag_ns_per_m
     assert drag[0] == pytest.approx(true["drag_xy"], rel=0.15) and drag[1] == pytest.approx(true["drag_xy"], rel=0.15), name
+    # the dead time the roll/pitch fit found is the estimator's command delay from then on
+    delay = min(ident.rate_delays_s[:2])
+    assert 0.0 <= delay <= 0.06, name
+    assert any(text.startswith(f"command delay {delay * 1e3:.0f} ms") for _, text in ls.loop.events), name
 
 
 # what each airframe is held to: the targets (felt M and D within 10 %, the hold height
 # within 0.03 m after a sideways push) on the default airframe; on the others what they showed
 # (docs/felt_dynamics.md), so that none gets worse: the small vehicle's damping reads a third high
 # (it falls behind its reference), the heavy one's hold height and iris's sideways hold move up to
-# 8 cm (the force they leak off the push's axis)
-TOLERANCE = {  # felt M, felt D (relative), hold-point change off the push's axis (m)
-    "quad": (0.10, 0.10, 0.03),
-    "small": (0.20, 0.40, 0.05),
-    "heavy": (0.15, 0.15, 0.10),
-    "iris": (0.15, 0.15, 0.10),
+# 8 cm (the force they leak off the push's axis). The body rate commanded about a switch: 0.5 rad/s
+# is the PX4 issue's bound (these fly 0.41-0.50; the entry's old blend asked 0.9-1.0); a vehicle
+# lighter than M must lean into a growing push as fast as it grows (small: 1.1 rad/s for push_x's
+# 0.2 s ramp), which is the push's doing, not the switch's
+TOLERANCE = {  # felt M, felt D (relative), hold-point change off the push's axis (m), switch body rate (rad/s)
+    "quad": (0.10, 0.10, 0.03, 0.55),
+    "small": (0.20, 0.40, 0.05, 1.5),
+    "heavy": (0.15, 0.15, 0.10, 0.55),
+    "iris": (0.15, 0.15, 0.10, 0.55),
 }
 
 
 def test_the_push_is_felt_as_the_admittance_and_nothing_else_moves(flown):
     name, ls, _ = flown
-    rel_m, rel_d, off_axis_m = TOLERANCE[name]
+    rel_m, rel_d, off_axis_m, switch_rate = TOLERANCE[name]
     r = ls.report()
     assert r["takeoff_ok"] and r["landed_ok"], name
     assert r["false_switches"] == 0 and len(r["interaction_intervals"]) == 1, name
@@ -66,4 +73,4 @@ def test_the_push_is_felt_as_the_admittance_and_nothing_else_moves(flown):
     after = ref[np.searchsorted(t, t[inter[-1]] + HOLD_AFTER_S)]
     assert after[0] - before[0] > 1.0, name  # carried north ...
     assert abs(after[2] - before[2]) <= off_axis_m and abs(after[1] - before[1]) <= off_axis_m, name  # ... only
-    assert max(r["switch_max_body_rate_rad_s"]) < 1.5, name
+    assert max(r["switch_max_body_rate_rad_s"]) <= switch_rate, name

@@ -5,10 +5,12 @@ In position mode it passes the desired trajectory through. When interaction ends
 brought to rest with time constant `brake_time_s` (position and velocity stay continuous), and then
 holds where it stopped, which is where the hand left the vehicle.
 
-The reference's acceleration stays continuous, because the commanded tilt follows it: when the
-admittance starts (at the threshold crossing, see ControlLoop._speculate) its acceleration is faded
-in over ENTRY_BLEND_S from what the reference was doing, usually nothing; braking reaches its
-deceleration through a bounded jerk. Both bound the tilt rate they ask for to about jerk / g.
+The commanded tilt follows what the vehicle is asked to accelerate, so that stays continuous
+across a switch. When the admittance starts (at the threshold crossing, see ControlLoop._speculate)
+eq. (3) asks at once for f̂/M, 0.6 m/s² at the threshold, where holding the vehicle was cancelling
+f̂: what the vehicle is asked (the reference's acceleration less the f̂/m the position controller
+cancels) goes there at ENTRY_JERK_M_S3. Braking reaches its deceleration through a bounded jerk
+too. Both bound the tilt rate they add to about jerk / g.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from groundstation.config import AdmittanceConfig
 from groundstation.control.position import Reference
 
 BRAKE_JERK_M_S3 = 3.0  # tilt rate ≲ jerk / g ≈ 0.3 rad/s while stopping
-ENTRY_BLEND_S = 0.15  # at the threshold (0.3 N / 0.5 kg) the admittance starts at 0.6 m/s² ≈ 3.5° of tilt
+ENTRY_JERK_M_S3 = 3.0  # tilt rate ≲ 0.3 rad/s while entering; slower costs felt mass (the reference lags eq. (3))
 
 
 class Admittance:
@@ -31,8 +33,9 @@ class Admittance:
         self.velocity_ned_m_s = np.zeros(3)
         self.accel_ned_m_s2 = np.zeros(3)
         self.jerk_ned_m_s3: np.ndarray | None = None
-        self._blend = 1.0  # weight of the admittance's own acceleration (< 1 just after entering)
-        self._entry_accel = np.zeros(3)
+        self._entering = False  # just after entering: the acceleration still catching up with eq. (3)
+        self._asked_ned_m_s2: np.ndarray | None = None  # entering: what is asked of the vehicle, see admit
+        self._entry_gap = np.zeros(3)  # its distance from eq. (3) at the entry
         self._stop: Stop | None = None  # the planned stop while braking
         self._stop_t_s = 0.0
 
@@ -59,14 +62,18 @@ class Admittance:
         self.jerk_ned_m_s3 = desired.jerk_ned_m_s3
 
     def begin_interaction(self) -> None:
-        """The next admit() steps fade eq. (3) in from the reference's present acceleration."""
+        """The next admit() steps reach eq. (3) from the reference's present acceleration (_entry)."""
         self._stop = None
-        self._blend = 0.0
-        self._entry_accel = self.accel_ned_m_s2.copy()
+        self._entering = True
+        self._asked_ned_m_s2 = None
 
-    def admit(self, dt_s: float, force_ned_n: np.ndarray, desired: Reference) -> None:
+    def admit(self, dt_s: float, force_ned_n: np.ndarray, desired: Reference,
+              cancelled_ned_m_s2: np.ndarray | None = None) -> None:
         """Interaction mode: integrate eq. (3) over dt with the estimated force as input (its
-        cross-axis leak left out: cross_axis_weights)."""
+        cross-axis leak left out: cross_axis_weights). `cancelled_ned_m_s2` is the acceleration the
+        position controller takes away for the same force (f̂/m, world NED), if it does: entering,
+        the vehicle is asked for the reference's acceleration less that, and it is that which
+        reaches eq. (3) at a bounded jerk (a push still growing already turns the vehicle its way)."""
         ratio = self.cfg.cross_axis_ratio
         if ratio > 0.0:
             force_ned_n = force_ned_n * cross_axis_weights(force_ned_n, ratio)
@@ -75,11 +82,26 @@ class Admittance:
             + self._k * (desired.position_ned_m - self.position_ned_m)
             + force_ned_n
         ) / self._m
-        if self._blend < 1.0:
-            self._blend = min(self._blend + dt_s / ENTRY_BLEND_S, 1.0)
-            accel = self._entry_accel + self._blend * (accel - self._entry_accel)
+        if self._entering:
+            accel = self._entry(dt_s, accel, np.zeros(3) if cancelled_ned_m_s2 is None else cancelled_ned_m_s2)
         self.jerk_ned_m_s3 = None  # f̂ is noisy: its derivative would only shake the vehicle
         self._integrate(dt_s, accel)
+
+    def _entry(self, dt_s: float, accel: np.ndarray, cancelled: np.ndarray) -> np.ndarray:
+        """The reference's acceleration this tick while entering: what it asks of the vehicle
+        (accel − cancelled) moves toward eq. (3)'s at ENTRY_JERK_M_S3 until it is there."""
+        asked = self.accel_ned_m_s2 - cancelled if self._asked_ned_m_s2 is None else self._asked_ned_m_s2
+        gap = accel - cancelled - asked
+        if self._asked_ned_m_s2 is None:
+            self._entry_gap = gap
+        step, size = ENTRY_JERK_M_S3 * dt_s, float(np.linalg.norm(gap))
+        # done once caught up, or once eq. (3) has come round to it (a vehicle lighter than M
+        # resists a growing push: its own turn, which no smoothing of the entry should delay)
+        if size <= step or float(gap @ self._entry_gap) <= 0.0:
+            self._entering = False
+            return accel
+        self._asked_ned_m_s2 = asked + gap * (step / size)
+        return self._asked_ned_m_s2 + cancelled
 
     def brake(self, dt_s: float, desired: Reference) -> bool:
         """Bring the reference to rest relative to the desired trajectory (a hold point: to rest);

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import AdmittanceConfig
-from groundstation.control.admittance import BRAKE_JERK_M_S3, Admittance, cross_axis_weights
+from groundstation.control.admittance import BRAKE_JERK_M_S3, ENTRY_JERK_M_S3, Admittance, cross_axis_weights
 from groundstation.control.position import Reference
 
 CFG = AdmittanceConfig(mass_kg=(0.5, 0.5, 0.5), damping_ns_per_m=(0.5, 0.5, 0.5),
@@ -21,6 +21,46 @@ def test_constant_force_follows_mass_damper_solution():
     x_exact = f / d * (t - m / d * (1 - np.exp(-d * t / m)))
     np.testing.assert_allclose(adm.velocity_ned_m_s, v_exact, rtol=2e-3)
     np.testing.assert_allclose(adm.position_ned_m, x_exact, rtol=2e-3)
+
+
+def adm_force(ticks: int, dt: float) -> np.ndarray:
+    return np.minimum(0.3 + 3.5 * dt * np.arange(ticks), 1.0)
+
+
+def _enter(vehicle_mass_kg: float, dt: float = 0.01, ticks: int = 100):
+    """A push ramping 0.3 → 1 N north over 0.2 s from the threshold crossing, the position
+    controller cancelling f̂/m: (what is asked of the vehicle, eq. (3)'s own acceleration) per tick."""
+    adm = Admittance(CFG)
+    adm.reset(np.zeros(3))
+    adm.begin_interaction()
+    asked, eq3 = [], []
+    for k in range(ticks):
+        f = np.array([adm_force(k + 1, dt)[k], 0.0, 0.0])
+        eq3.append((f[0] - 0.5 * adm.velocity_ned_m_s[0]) / 0.5)
+        adm.admit(dt, f, HOLD, f / vehicle_mass_kg)
+        asked.append(adm.accel_ned_m_s2[0] - f[0] / vehicle_mass_kg)
+    return np.array(asked), np.array(eq3), adm
+
+
+def test_entering_reaches_eq3_at_a_bounded_jerk_of_what_the_vehicle_is_asked():
+    dt = 0.01
+    asked, eq3, adm = _enter(1.0, dt)
+    before = -0.3 / 1.0  # holding, it was cancelling the 0.3 N
+    steps = np.abs(np.diff(np.concatenate([[before], asked])))
+    assert steps.max() <= ENTRY_JERK_M_S3 * dt * (1 + 1e-9)
+    assert steps.max() > 0.9 * ENTRY_JERK_M_S3 * dt  # and it does not dawdle
+    off = np.abs(asked + adm_force(len(asked), dt) - eq3)  # the reference's acceleration against eq. (3)'s
+    caught = np.flatnonzero(off < 1e-9)
+    assert caught.size and 0.3 < caught[0] * dt < 0.8  # then eq. (3) itself, from about half a second
+    assert np.all(off[caught[0]:] < 1e-9)
+
+
+def test_a_vehicle_lighter_than_m_turns_with_the_push_at_once():
+    # 0.25 kg against M = 0.5: eq. (3) asks it to lean into the growing push, which is the push's
+    # own demand; the entry's smoothing must not hold that back (it would overshoot eq. (3))
+    asked, eq3, _ = _enter(0.25)
+    off = np.abs(asked + adm_force(len(asked), 0.01) / 0.25 - eq3)
+    assert np.all(off[10:] < 1e-9)  # eq. (3) itself within 0.1 s (a 1 kg vehicle: about 0.35 s)
 
 
 def test_stiffness_pulls_back_to_desired():
