@@ -37,6 +37,11 @@ SETTLE_S = 0.5  # after calibration, before the switching rule is trusted
 # moves the reference: the hold after the calibration measures that move (past its first
 # IMU_SKIP_S) into the force offset
 IMU_SETTLE_S, IMU_SKIP_S = 1.0, 0.25
+# an accelerometer sample taken this shortly before a pose is fused at the pose's time, after the
+# one predict there: one predict per tick instead of two (the estimator's costliest step). The
+# sample is itself a mean over PX4's integration interval; measured in lockstep with the IMU out
+# of phase with the mocap, felt M and D moved by under 1.5 % and f̂ on the plateaus no worse
+IMU_AT_POSE_S = 0.010
 RATE_FIT_MIN_R2 = 0.6  # a rate-loop fit explaining less of the measured rates is not used
 ON_TRAJECTORY_M, ON_TRAJECTORY_M_S = 0.002, 0.005  # K > 0: back on Λd, the spring's work is done
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
@@ -650,10 +655,14 @@ class ControlLoop:
             u, w = self._history.mean(self._est_t_s, sample.t_s)
             self.estimator.predict(sample.t_s, self.thrust.accel_m_s2(u), w)
             self._est_t_s = sample.t_s
-            if self._imu_trusted:
-                self.estimator.update_imu(ImuSample(sample.t_s, sample.specific_force_frd_m_s2 - self._imu_bias))
-            elif self._calibrating_hover:
-                self._imu_residuals.append(self.estimator.imu_residual(sample))
+            self._fuse_imu_here(sample)
+
+    def _fuse_imu_here(self, sample: ImuSample) -> None:
+        """Fuse (or, before the hover calibration trusts it, measure) a sample at the filter time."""
+        if self._imu_trusted:
+            self.estimator.update_imu(ImuSample(self._est_t_s, sample.specific_force_frd_m_s2 - self._imu_bias))
+        elif self._calibrating_hover:
+            self._imu_residuals.append(self.estimator.imu_residual(ImuSample(self._est_t_s, sample.specific_force_frd_m_s2)))
 
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),
@@ -674,9 +683,12 @@ class ControlLoop:
         if self._est_t_s is None:
             self.estimator.initialize(pose, pose.t_s)
         else:
-            self._fuse_imu_until(pose.t_s)
+            self._fuse_imu_until(pose.t_s - IMU_AT_POSE_S)
             u, w = self._history.mean(self._est_t_s, pose.t_s)
             self.estimator.predict(pose.t_s, self.thrust.accel_m_s2(u), w)
+            start, self._est_t_s = self._est_t_s, pose.t_s
+            for sample in self.imu.due(pose.t_s, start):
+                self._fuse_imu_here(sample)
             _, self._nis = self.estimator.update(pose)
         self._est_t_s = pose.t_s
         self._last_pose_t_s = pose.t_s

@@ -6,10 +6,14 @@ samples back until a pose newer than them has arrived, and then fuses them first
 
     on each HIGHRES_IMU:  queue.push(ImuSample(t_s, (xacc, yacc, zacc)))   # t_s on our clock
     before a pose at t (and before dead-reckoning to now = t):
-        for sample in queue.due(t, estimator.t_s):
+        for sample in queue.due(t − ε, estimator.t_s):
             estimator.predict(sample.t_s, *commands averaged over [estimator.t_s, sample.t_s])
             estimator.update_imu(sample)
-        estimator.predict(t, …); estimator.update(pose)
+        estimator.predict(t, …)
+        for sample in queue.due(t, …): estimator.update_imu(the sample, taken as at t)
+        estimator.update(pose)
+
+(ε = loop.IMU_AT_POSE_S: a sample that close before the pose costs no predict of its own.)
 
 A sample older than the filter's time (a pose newer than it was fused already, or the filter dead-
 reckoned past it) can no longer be fused: due() drops it and counts it in `late`.
