@@ -143,7 +143,6 @@ class ControlLoop:
         self._calibrated_at: float | None = None
         self._last_cmd = Command.idle(0.0)
         self._tilt = 0.0
-        self._asked_ned_m_s2 = (0.0, 0.0, 0.0)  # what the position controller last asked for (world NED, m/s²)
         self._nis = 0.0
         self._pred = None  # the last tick's latency-compensated state, and the filter's own
         self._est = None
@@ -348,7 +347,6 @@ class ControlLoop:
             self.admittance.reference(self._yaw, self._yaw_rate()), st.position_ned_m, st.velocity_ned_m_s,
             st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)
         self._tilt = out.tilt_rad
-        self._asked_ned_m_s2 = out.accel_ned_m_s2
         thrust = self.thrust.command(out.thrust_m_s2)
         thrust = min(max(thrust, self.cfg.controller.thrust_min), self.cfg.controller.thrust_max)
         if self.mode == Mode.LANDED:
@@ -433,7 +431,7 @@ class ControlLoop:
                 self._springing_back = any(self.cfg.admittance.stiffness_n_per_m)
                 self._braking = not self._springing_back
                 self._set_mode(now_s, Mode.POSITION, f"position: |f| = {norm:.2f} N")
-            self._speculate(now_s, listening and self.switching.counting_entry, st)
+            self._speculate(now_s, listening and self.switching.counting_entry)
             desired = self._desired_now = self._desired(now_s)
             if self.mode == Mode.INTERACTION or self._speculating:
                 cancelled = force / self.cfg.vehicle.mass_kg if self.cfg.controller.force_compensation else None
@@ -484,7 +482,7 @@ class ControlLoop:
             self.events.append((now_s, f"yaw interaction: τ_z = {torque_z:+.3f} N·m" if yaw.interacting
                                 else f"yaw held at {math.degrees(self._yaw):+.1f}°"))
 
-    def _speculate(self, now_s: float, counting: bool, st) -> None:
+    def _speculate(self, now_s: float, counting: bool) -> None:
         """While the switching rule times a crossing, the reference already yields as eq. (3) says,
         so the vehicle gives way from the moment the push is seen and the switch itself changes
         nothing (the acceleration, and so the tilt, stay continuous). A crossing that ends before
@@ -494,7 +492,7 @@ class ControlLoop:
             self._speculating = True
             self._braking = False
             self._return = None
-            self.admittance.begin_interaction(st.position_ned_m, st.velocity_ned_m_s, self._asked_ned_m_s2)
+            self.admittance.begin_interaction()
         elif self._speculating and (self.mode == Mode.INTERACTION or not counting):
             self._speculating = False
             if self.mode == Mode.POSITION:  # timed out below the threshold, or the rule was reset

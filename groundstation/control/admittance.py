@@ -35,7 +35,7 @@ class Admittance:
         self.jerk_ned_m_s3: np.ndarray | None = None
         self._entering = False  # just after entering: the acceleration still catching up with eq. (3)
         self._asked_ned_m_s2: np.ndarray | None = None  # entering: what is asked of the vehicle, see admit
-        self._entry_gap: np.ndarray | None = None  # its distance from eq. (3) at the entry
+        self._entry_gap = np.zeros(3)  # its distance from eq. (3) at the entry
         self._stop: Stop | None = None  # the planned stop while braking
         self._stop_t_s = 0.0
 
@@ -61,19 +61,11 @@ class Admittance:
         self.accel_ned_m_s2 = np.array(desired.accel_ned_m_s2, float)
         self.jerk_ned_m_s3 = desired.jerk_ned_m_s3
 
-    def begin_interaction(self, position_ned_m=None, velocity_ned_m_s=None, asked_ned_m_s2=None) -> None:
-        """The next admit() steps reach eq. (3) (_entry). Given the vehicle's state and the
-        acceleration it is being asked for (world NED), eq. (3) starts from where the vehicle is
-        and how fast it already moves, and what it is asked starts from that acceleration: the
-        command is continuous, and nothing of the hold's resistance is left to pay back."""
+    def begin_interaction(self) -> None:
+        """The next admit() steps reach eq. (3) from the reference's present acceleration (_entry)."""
         self._stop = None
         self._entering = True
-        self._entry_gap = None
         self._asked_ned_m_s2 = None
-        if position_ned_m is not None:
-            self.position_ned_m = np.array(position_ned_m, float)
-            self.velocity_ned_m_s = np.array(velocity_ned_m_s, float)
-            self._asked_ned_m_s2 = np.array(asked_ned_m_s2, float)
 
     def admit(self, dt_s: float, force_ned_n: np.ndarray, desired: Reference,
               cancelled_ned_m_s2: np.ndarray | None = None) -> None:
@@ -100,7 +92,7 @@ class Admittance:
         (accel − cancelled) moves toward eq. (3)'s at ENTRY_JERK_M_S3 until it is there."""
         asked = self.accel_ned_m_s2 - cancelled if self._asked_ned_m_s2 is None else self._asked_ned_m_s2
         gap = accel - cancelled - asked
-        if self._entry_gap is None:
+        if self._asked_ned_m_s2 is None:
             self._entry_gap = gap
         step, size = ENTRY_JERK_M_S3 * dt_s, float(np.linalg.norm(gap))
         # done once caught up, or once eq. (3) has come round to it (a vehicle lighter than M

@@ -36,7 +36,6 @@ class AttitudeRateCommand:
     thrust_m_s2: float  # mass-normalized collective thrust along −body z
     rates_frd_rad_s: np.ndarray
     tilt_rad: float  # tilt of the commanded thrust axis (after limiting)
-    accel_ned_m_s2: tuple = (0.0, 0.0, 0.0)  # the acceleration asked for (world NED, m/s², before limiting)
 
 
 class PositionController:
@@ -117,7 +116,7 @@ class PositionController:
             wx, wy, wz = wx - tx, wy - ty, wz - tz
         mx, my, mz = self._rate_max_f
         rates = np.array((min(max(wx, -mx), mx), min(max(wy, -my), my), min(max(wz, -mz), mz)))
-        return AttitudeRateCommand(thrust, rates, tilt, (ax, ay, az))
+        return AttitudeRateCommand(thrust, rates, tilt)
 
 
 def _floats(v) -> list[float]:

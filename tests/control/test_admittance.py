@@ -126,16 +126,3 @@ def test_cross_axis_weights_are_continuous_in_the_force():
     w = np.array([cross_axis_weights(np.array([np.cos(a), 0.0, -np.sin(a)]), 0.15) for a in angles])
     assert np.max(np.abs(np.diff(w, axis=0))) < 0.01  # no step: 0.045° apart, at most 1 % apart
     assert w[0, 2] == 0.0 and w[-1, 0] == 0.0 and np.all(w.max(axis=1) == 1.0)
-
-
-def test_entering_from_the_vehicles_state_keeps_the_command_continuous():
-    # pushed before the switch, the vehicle already moves; the hold was asking it for -0.8 m/s²
-    adm = Admittance(CFG)
-    adm.reset(np.zeros(3))
-    adm.begin_interaction(np.array([0.02, 0.0, -1.0]), np.array([0.25, 0.0, 0.0]), np.array([-0.8, 0.0, 0.0]))
-    np.testing.assert_allclose(adm.position_ned_m, [0.02, 0.0, -1.0])  # eq. (3) from where it is ...
-    np.testing.assert_allclose(adm.velocity_ned_m_s, [0.25, 0.0, 0.0])  # ... and as fast as it goes
-    dt, f = 0.01, np.array([0.5, 0.0, 0.0])
-    adm.admit(dt, f, HOLD, f / 1.0)
-    asked = adm.accel_ned_m_s2 - f / 1.0
-    assert asked[0] == pytest.approx(-0.8 + ENTRY_JERK_M_S3 * dt)  # from what it was asked, one jerk step on
