@@ -76,7 +76,9 @@ def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp
     assert r["detect_delay_s"][0] <= 0.3 + 0.2
     assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=0.2)
     quiet = report.evaluate(next(tmp_path.glob("flight-*-v1.csv")), tmp_path / "truth_1.csv", None, cfg)
-    assert quiet["interaction_intervals"] == [] and quiet["hover_rms_m"] < 0.01
+    # the quiet vehicle is not moved by its neighbour's push; it hovers at 7-14 mm RMS here (eight
+    # runs: four simulators and the daemon share two cores), where a push would move it metres
+    assert quiet["interaction_intervals"] == [] and quiet["hover_rms_m"] < 0.02
 
 
 def test_two_vehicles_on_one_shared_link_each_obey_their_own_sysid(procs, tmp_path):
