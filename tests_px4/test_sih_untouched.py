@@ -4,6 +4,7 @@ estimate is quiet enough to stay at 0 false switches, or the noise-floor guard k
 admittance off and says so in one line; in neither case does the hold drift off."""
 
 import numpy as np
+from px4procs import STALL_TOLERANT
 
 from groundstation import flightlog
 from groundstation.link import px4 as px4_modes
@@ -13,7 +14,9 @@ HOVER_S = 300.0
 
 def test_five_minutes_untouched_on_sih_it_never_wanders(px4procs):
     px4procs.vehicle()
-    gs = px4procs.daemon("--duration", str(HOVER_S))
+    # five minutes on a shared 2-core machine: PX4's pose stream paused 0.26 s once (a mocap-loss
+    # landing at 0.25 s), which is not this test's subject
+    gs = px4procs.daemon("--duration", str(HOVER_S), *STALL_TOLERANT)
     gs.wait_status(lambda s: s["mode"] == "position", 60)
     assert gs.wait(HOVER_S + 90) == 0, "".join(gs.stderr)
     last = gs.last
