@@ -107,6 +107,10 @@ class ControlLoop:
         self._torque_to_rate = cfg.vehicle.rate_time_constant_s / np.asarray(cfg.vehicle.inertia_kg_m2)
         self._torque_compensation = TorqueCompensation(cfg.controller.torque_compensation_time_constant_s,
                                                        cfg.controller.torque_compensation_max_rad_s)
+        # f̂ in hover (world NED, N), which the switching rule and the admittance ignore; the position
+        # loop goes on cancelling it: the poses say the vehicle needs it cancelled to hover where it
+        # is (a tilt the model does not know; on PX4 SIH 0.2 N, which uncancelled left the hold
+        # 0.09 m RMS off its point: 0.03 m cancelled)
         self.force_offset_ned_n = np.zeros(3)
         self._history = CommandHistory(cfg.vehicle.command_delay_s)
         self.imu = ImuQueue(cfg.estimator)  # accelerometer samples waiting for the pose after them
@@ -329,11 +333,12 @@ class ControlLoop:
         self._was_near_ground = near_ground
         est = self._est = self.estimator.state()
         force = est.force_ned_n - self.force_offset_ned_n
+        cancelled_n = est.force_ned_n  # what the position loop cancels: the offset too
         self._check_estimator(now_s, est)
         if self.mode == Mode.FAILSAFE:
             return self._send(self._blind_descent(now_s, st.q_frd_to_ned))
 
-        self._advance_mission(now_s, dt, st, force, vehicle)
+        self._advance_mission(now_s, dt, st, force, cancelled_n, vehicle)
         compensate = self.mode in (Mode.TAKEOFF, Mode.CALIBRATING, Mode.POSITION, Mode.INTERACTION, Mode.LANDING) \
             and not near_ground
         if compensate:
@@ -345,7 +350,7 @@ class ControlLoop:
             self._torque_compensation.reset()
         out = self.controller.update(
             self.admittance.reference(self._yaw, self._yaw_rate()), st.position_ned_m, st.velocity_ned_m_s,
-            st.q_frd_to_ned, force if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)
+            st.q_frd_to_ned, cancelled_n if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)
         self._tilt = out.tilt_rad
         thrust = self.thrust.command(out.thrust_m_s2)
         thrust = min(max(thrust, self.cfg.controller.thrust_min), self.cfg.controller.thrust_max)
@@ -360,7 +365,7 @@ class ControlLoop:
         rates = attitude_rates(q, level, self.controller.rate_gain)
         return Command(now_s, self.thrust.command(FAILSAFE_THRUST_OF_G * frames.GRAVITY_M_S2), rates)
 
-    def _advance_mission(self, now_s, dt, st, force, vehicle: VehicleStatus) -> None:
+    def _advance_mission(self, now_s, dt, st, force, cancelled_n, vehicle: VehicleStatus) -> None:
         m = self.cfg.mission
         if self.mode == Mode.TAKEOFF:
             ref = self._ramp.at(now_s)
@@ -434,7 +439,7 @@ class ControlLoop:
             self._speculate(now_s, listening and self.switching.counting_entry)
             desired = self._desired_now = self._desired(now_s)
             if self.mode == Mode.INTERACTION or self._speculating:
-                cancelled = force / self.cfg.vehicle.mass_kg if self.cfg.controller.force_compensation else None
+                cancelled = cancelled_n / self.cfg.vehicle.mass_kg if self.cfg.controller.force_compensation else None
                 self.admittance.admit(dt, self.envelope.fade_push(self.admittance.position_ned_m, force), desired,
                                       cancelled)
             elif self._springing_back:  # K > 0: eq. (3) with nobody pushing brings it back onto Λd

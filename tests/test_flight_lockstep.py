@@ -107,3 +107,19 @@ def test_mocap_loss_lands_on_dead_reckoning_when_configured():
     blind = a["t_s"] > a["t_s"][-1] - 3.0
     assert np.abs(a["v_true"][blind][:, 2]).max() < 1.5  # a slow, level descent, not a fall
     assert np.linalg.norm(a["p_true"][-1][:2]) < 0.5  # and not far from where the pose was lost
+
+
+def test_a_steady_force_from_before_the_calibration_is_held_against_not_followed():
+    # a tether (or a tilt the model does not know) pulling 0.25 N north all flight: the calibration
+    # takes it as f̂'s offset, so the switching rule never sees a push, and the position loop goes on
+    # cancelling it, so the hold stays on its point (uncancelled: 0.25 N / (m kp) = 8 cm off)
+    ls = Lockstep(CFG, load_config(), Scenario.load("hover"))
+    ls.manual_force_ned_n = np.array([0.25, 0.0, 0.0])
+    ls.take_off_and_settle()
+    assert abs(ls.loop.force_offset_ned_n[0] - 0.25) < 0.05
+    start = len(ls.trace.t_s)
+    ls.run_until(ls.t_s + 15.0)
+    a = ls.trace.arrays()
+    assert "interaction" not in set(a["mode"][start:])
+    error_m = a["p_true"][start:, 0] - a["ref"][start:, 0]
+    assert abs(error_m.mean()) < 0.02 and np.abs(a["ref"][start:, 0] - a["ref"][start, 0]).max() < 1e-9
