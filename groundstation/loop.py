@@ -662,10 +662,11 @@ class ControlLoop:
 
     def _fuse_imu_here(self, sample: ImuSample) -> None:
         """Fuse (or, before the hover calibration trusts it, measure) a sample at the filter time."""
+        here = ImuSample(self._est_t_s, sample.specific_force_frd_m_s2)
         if self._imu_trusted:
-            self.estimator.update_imu(ImuSample(self._est_t_s, sample.specific_force_frd_m_s2 - self._imu_bias))
+            self.estimator.update_imu(ImuSample(here.t_s, here.specific_force_frd_m_s2 - self._imu_bias))
         elif self._calibrating_hover:
-            self._imu_residuals.append(self.estimator.imu_residual(ImuSample(self._est_t_s, sample.specific_force_frd_m_s2)))
+            self._imu_residuals.append(self.estimator.imu_residual(here))
 
     def _dead_reckon(self, now_s: float) -> None:
         """No poses: advance the filter on the commands alone, tick by tick (its covariance grows),

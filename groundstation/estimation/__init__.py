@@ -7,5 +7,5 @@ from groundstation.estimation.imu import ImuQueue, ImuSample
 from groundstation.estimation.state import EstimatorState, PredictedState, UpdateResult
 from groundstation.estimation.stock import StockUKF
 
-__all__ = ["CommandHistory", "EstimatorState", "ForceEstimator", "ImuQueue", "ImuSample", "PredictedState", "StockUKF",
-           "UpdateResult"]
+__all__ = ["CommandHistory", "EstimatorState", "ForceEstimator", "ImuQueue", "ImuSample", "PredictedState",
+           "StockUKF", "UpdateResult"]
