@@ -641,12 +641,11 @@ class ControlLoop:
         self._torque_to_rate = np.array(rates) / np.asarray(self.cfg.vehicle.inertia_kg_m2)
         # roll and pitch answer through the same link and autopilot as the thrust (yaw's slow
         # loop fits a delay that is its own); the estimator then models the identified response
-        delays = [d for d, r in zip(result.rate_delays_s[:2], result.rate_fit_r2[:2])
-                  if d is not None and r is not None and r > RATE_FIT_MIN_R2]
-        if len(delays) == 2:
-            self._history.delay_s = min(delays)
-            self.events.append((now_s, f"command delay {min(delays) * 1e3:.0f} ms (the roll/pitch rate loop's, "
-                                       "identified): the estimator applies each command that much later"))
+        fitted = [r is not None and r > RATE_FIT_MIN_R2 for r in result.rate_fit_r2[:2]]
+        if result.command_delay_s is not None and all(fitted):
+            self._history.delay_s = result.command_delay_s
+            self.events.append((now_s, f"command delay {result.command_delay_s * 1e3:.0f} ms (roll and pitch's "
+                                       "rate loop, identified): the estimator applies each command that much later"))
 
     def on_imu(self, sample: ImuSample) -> None:
         """An accelerometer sample (our clock, body FRD m/s²): fused in time order with the poses."""

@@ -36,8 +36,8 @@ def test_the_ground_station_identifies_what_it_was_not_told(flown):
     drag = ident.drag_ns_per_m
     assert drag[0] == pytest.approx(true["drag_xy"], rel=0.15) and drag[1] == pytest.approx(true["drag_xy"], rel=0.15), name
     # the dead time the roll/pitch fit found is the estimator's command delay from then on
-    delay = min(ident.rate_delays_s[:2])
-    assert 0.0 <= delay <= 0.06, name
+    delay = ident.command_delay_s
+    assert 0.0 <= delay <= 0.06 and min(ident.rate_delays_s[:2]) <= delay <= max(ident.rate_delays_s[:2]), name
     assert any(text.startswith(f"command delay {delay * 1e3:.0f} ms") for _, text in ls.loop.events), name
 
 

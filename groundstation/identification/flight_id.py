@@ -101,6 +101,7 @@ class Identified:
     rate_time_constants_s: tuple[float | None, float | None, float | None]  # FRD roll, pitch, yaw
     rate_delays_s: tuple[float | None, float | None, float | None]
     rate_fit_r2: tuple[float | None, float | None, float | None]
+    command_delay_s: float | None = None  # the dead time roll and pitch share (one delay, both fits)
 
     def summary(self) -> str:
         d, sd = self.drag_ns_per_m, self.drag_sigma_ns_per_m
@@ -136,9 +137,9 @@ def fit(samples: Samples, mass_kg: float, hover_thrust: float, model_gain_m_s2: 
     if excited:
         delta_gain, delta_sigma = float(fits[2][0][1]), float(fits[2][1][1])
         gain, gain_sigma = model_gain_m_s2 - delta_gain, delta_sigma
-    rates = _rate_fits(samples, grid)
+    rates, shared = _rate_fits(samples, grid)
     return Identified(drag, drag_sigma, float(lag), gain, gain_sigma,
-                      tuple(r[0] for r in rates), tuple(r[1] for r in rates), tuple(r[2] for r in rates))
+                      tuple(r[0] for r in rates), tuple(r[1] for r in rates), tuple(r[2] for r in rates), shared)
 
 
 def _resample(grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -166,20 +167,40 @@ def measured_rates(t_s: np.ndarray, q: np.ndarray, span: int = 2) -> tuple[np.nd
     return 0.5 * (t_s[2 * span:] + t_s[: len(t_s) - 2 * span]), w
 
 
-def _rate_fits(samples: Samples, grid: np.ndarray) -> list[tuple[float | None, float | None, float | None]]:
+def _rate_fits(samples: Samples, grid: np.ndarray) -> tuple[list[tuple], float | None]:
+    """Per FRD axis (T, delay, R²); and the one delay roll and pitch fit best together (each with
+    its own T): a single axis's delay trades against its T on the 10 ms grid, two axes pin it."""
     if len(samples.pose_t_s) < 20:
-        return [(None, None, None)] * 3
+        return [(None, None, None)] * 3, None
     tm, wm = measured_rates(np.asarray(samples.pose_t_s), np.asarray(samples.pose_q))
     cmd = _resample(grid, np.asarray(samples.t_s), np.asarray(samples.rates_cmd_frd_rad_s))
     meas = _resample(grid, tm, wm)
-    return [_first_order_fit(cmd[:, i], meas[:, i]) for i in range(3)]
+    sse = [_sse_grid(cmd[:, i], meas[:, i]) for i in range(3)]
+    fits = [_best(s, meas[:, i]) for i, s in enumerate(sse)]
+    shared = None
+    if sse[0] is not None and sse[1] is not None:
+        shared = float(RATE_DELAYS_S[int(np.argmin(sse[0].min(axis=1) + sse[1].min(axis=1)))])
+    return fits, shared
 
 
 def _first_order_fit(cmd: np.ndarray, meas: np.ndarray) -> tuple[float | None, float | None, float | None]:
-    """The (T, delay, R²) of ω̇ = (ω_cmd(t − delay) − ω)/T that best reproduces `meas` (output error).
+    """The (T, delay, R²) of ω̇ = (ω_cmd(t − delay) − ω)/T that best reproduces `meas` (output error)."""
+    return _best(_sse_grid(cmd, meas), meas)
+
+
+def _best(sse: np.ndarray | None, meas: np.ndarray) -> tuple[float | None, float | None, float | None]:
+    if sse is None:
+        return None, None, None
+    i, k = np.unravel_index(int(np.argmin(sse)), sse.shape)
+    total = float(np.sum((meas - meas.mean()) ** 2))
+    return float(RATE_T_S[k]), float(RATE_DELAYS_S[i]), (1.0 - float(sse[i, k]) / total if total > 0 else None)
+
+
+def _sse_grid(cmd: np.ndarray, meas: np.ndarray) -> np.ndarray | None:
+    """The output error's sum of squares over (RATE_DELAYS_S × RATE_T_S); None: not excited.
     Each candidate T filters every delayed command at once (scipy's lfilter, one call per T)."""
     if np.max(np.abs(cmd)) < MIN_RATE_EXCITATION_RAD_S:
-        return None, None, None
+        return None
     n = len(cmd)
     shifts = np.round(RATE_DELAYS_S / GRID_DT_S).astype(int)
     padded = np.concatenate([np.full(shifts.max(), cmd[0]), cmd])
@@ -189,9 +210,7 @@ def _first_order_fit(cmd: np.ndarray, meas: np.ndarray) -> tuple[float | None, f
         zi = np.full((len(shifts), 1), decay * meas[0])
         w, _ = signal.lfilter([1.0 - decay], [1.0, -decay], delayed, axis=1, zi=zi)
         sse[:, k] = np.sum((w - meas) ** 2, axis=1)
-    i, k = np.unravel_index(int(np.argmin(sse)), sse.shape)
-    total = float(np.sum((meas - meas.mean()) ** 2))
-    return float(RATE_T_S[k]), float(RATE_DELAYS_S[i]), (1.0 - float(sse[i, k]) / total if total > 0 else None)
+    return sse
 
 
 def motor_factor_for(curve, gain_m_s2: float) -> float:
