@@ -183,12 +183,9 @@ def _rate_fits(samples: Samples, grid: np.ndarray) -> tuple[list[tuple], float |
     return fits, shared
 
 
-def _first_order_fit(cmd: np.ndarray, meas: np.ndarray) -> tuple[float | None, float | None, float | None]:
-    """The (T, delay, R²) of ω̇ = (ω_cmd(t − delay) − ω)/T that best reproduces `meas` (output error)."""
-    return _best(_sse_grid(cmd, meas), meas)
-
-
 def _best(sse: np.ndarray | None, meas: np.ndarray) -> tuple[float | None, float | None, float | None]:
+    """The (T, delay, R²) of ω̇ = (ω_cmd(t − delay) − ω)/T that best reproduces `meas` (output
+    error), from its _sse_grid; all None where the axis was not excited."""
     if sse is None:
         return None, None, None
     i, k = np.unravel_index(int(np.argmin(sse)), sse.shape)
