@@ -39,11 +39,10 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
-import time
 from pathlib import Path
 
 from sim_bridge.dynamics import quat_wxyz_from_matrix
-from sim_bridge.mocap import MocapFrame, pack_mocap_datagram
+from sim_bridge.mocap import MocapFrame, pack_mocap_datagram, unix_time_at
 from sim_bridge.params import SimConfig
 from sim_bridge.scenario import Scenario
 from sim_bridge.simulation import HilSimulation
@@ -262,7 +261,6 @@ class HilSimulator:
         self.connected = asyncio.Event()
         self.disconnected = asyncio.Event()
         self.mono0_s: float | None = None
-        self.unix0_s = 0.0
         self._truth_log_path = truth_log_path
         self._truth_log: TruthLog | None = None
         self._hand_address = hand_address
@@ -350,7 +348,7 @@ class HilSimulator:
             conn.transport.close()
             return
         self._px4 = conn
-        self.mono0_s, self.unix0_s = self._loop.time(), time.time()  # asyncio's clock is time.monotonic()
+        self.mono0_s = self._loop.time()  # asyncio's clock is time.monotonic()
         if self._truth_log_path is not None:
             self._truth_log = TruthLog(self._truth_log_path, self.mono0_s)
             self.sim.truth_sink = self._truth_log.write
@@ -440,7 +438,8 @@ class HilSimulator:
     # ---- mocap ----------------------------------------------------------------------------------
     def _on_mocap_frame(self, frame: MocapFrame) -> None:
         """Captured while stepping (up to a step ahead of the wall clock): sent at its send time."""
-        datagram = pack_mocap_datagram(frame, self.unix0_s + frame.capture_t_s, self.config.mocap.body_name)
+        datagram = pack_mocap_datagram(frame, unix_time_at(self.mono0_s + frame.capture_t_s),
+                                       self.config.mocap.body_name)
         self._loop.call_at(self.mono0_s + frame.send_t_s, self._send_mocap, datagram)
 
     def _send_mocap(self, datagram: bytes) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,6 +111,15 @@ class MocapModel:
             self._index += 1
             self._next_capture_s = self._index * self.period_s
         return frame
+
+
+def unix_time_at(mono_s: float) -> float:
+    """The UNIX time of the monotonic instant `mono_s`, as the UNIX clock says now. Not a start
+    offset held for the run: a UNIX clock being slewed (NTP, chrony, a VM's host sync) runs against
+    the monotonic one — 5 ms a second was measured on the development machine (December 2026) — and frames stamped
+    `unix0 + t` aged by that much a second, past the ground station's 0.1 s stale-pose limit within
+    20 s."""
+    return time.time() - (time.monotonic() - mono_s)
 
 
 def pack_mocap_datagram(frame: MocapFrame, capture_unix_s: float, body_name: str) -> bytes:

@@ -9,7 +9,7 @@ shared socket, and one multi-body frame to the pose servers. Every input (a data
 hand) first advances its vehicle to the wall clock, so it acts at the right simulated instant. The
 high-rate MAVLink traffic is framed by sim_bridge.mavfast when unsigned (pymavlink otherwise).
 Malformed input is counted and dropped, never fatal. Simulation time 0 is the runner's start;
-`t_mono = mono0 + t_sim`, `t_unix = unix0 + t_sim`.
+`t_mono = mono0 + t_sim` (a frame's UNIX capture time is read off the UNIX clock as it sends: mocap.unix_time_at).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ mavlink = mavutil.mavlink
 
 from sim_bridge.dynamics import quat_wxyz_from_matrix  # noqa: E402
 from sim_bridge.mavfast import FastDecoder, FastEncoder  # noqa: E402
-from sim_bridge.mocap import MocapFrame, pack_mocap_datagram  # noqa: E402
+from sim_bridge.mocap import MocapFrame, pack_mocap_datagram, unix_time_at  # noqa: E402
 from sim_bridge.params import SimConfig, SimConfigError, validate_value  # noqa: E402
 from sim_bridge import signing  # noqa: E402
 from sim_bridge.scenario import Scenario  # noqa: E402
@@ -219,7 +219,6 @@ class SimVehicle:
         self._own_runner: Runner | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0_s = 0.0
-        self._unix0_s = 0.0
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat,
             "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
@@ -265,7 +264,7 @@ class SimVehicle:
         """Open this vehicle's sockets and truth log on the runner's loop and clock."""
         self._runner = runner
         self._loop = runner.loop
-        self._mono0_s, self._unix0_s = runner.mono0_s, runner.unix0_s
+        self._mono0_s = runner.mono0_s
         if self._truth_log_path is not None:
             self._truth_log = TruthLog(self._truth_log_path, self._mono0_s)
             self.sim.truth_sink = self._truth_log.write
@@ -350,8 +349,8 @@ class SimVehicle:
         if self._runner is not None:
             self._runner.on_mocap_frame(self, frame)
 
-    def _mocap_datagram(self, frame: MocapFrame) -> bytes:
-        return pack_mocap_datagram(frame, self._unix0_s + frame.capture_t_s, self.body_name)
+    def _mocap_datagram(self, frame: MocapFrame, capture_unix_s: float) -> bytes:
+        return pack_mocap_datagram(frame, capture_unix_s, self.body_name)
 
     # --- receiving ----------------------------------------------------------------------------
     def _on_readable(self) -> None:
@@ -724,7 +723,6 @@ class Runner:
         self.mocap_address = mocap_address
         self.loop: asyncio.AbstractEventLoop | None = None
         self.mono0_s = 0.0
-        self.unix0_s = 0.0
         self._mocap_sock: socket.socket | None = None
         self._mocap_addr: tuple[str, int] | None = None
         self._index = {id(v): i for i, v in enumerate(self.vehicles)}
@@ -739,7 +737,7 @@ class Runner:
 
     async def start(self) -> None:
         self.loop = asyncio.get_running_loop()
-        self.mono0_s, self.unix0_s = time.monotonic(), time.time()
+        self.mono0_s = time.monotonic()
         try:
             host, _, port = self.mocap_address.rpartition(":")
             self._mocap_addr = (host, int(port))
@@ -856,8 +854,9 @@ class Runner:
                 elif by_vehicle[0] is not None:
                     server.publish(by_vehicle[0])
         frames.sort(key=lambda vf: self._index[id(vf[0])])
+        capture_unix_s = unix_time_at(self.mono0_s + frames[0][1].capture_t_s)  # one instant: one stamp
         for vehicle, frame in frames:
-            datagram = vehicle._mocap_datagram(frame)
+            datagram = vehicle._mocap_datagram(frame, capture_unix_s)
             try:
                 self._mocap_sock.sendto(datagram, self._mocap_addr)
                 vehicle.stats["mocap_sent"] += 1

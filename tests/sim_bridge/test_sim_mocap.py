@@ -117,3 +117,19 @@ async def test_live_stream_rate_latency_and_noise(vehicle: SimVehicle, mocap_soc
     rotvecs = np.array([Rotation.from_quat(np.roll(f["quat_wxyz"], -1)).as_rotvec() for _, f in frames])
     assert np.std(rotvecs, axis=0) == pytest.approx([vehicle.config.mocap.attitude_noise_rad] * 3, rel=0.25)
     assert {f["name"] for _, f in frames} == {"quad1"}
+
+
+def test_capture_stamps_follow_a_slewed_unix_clock(monkeypatch):
+    """A UNIX clock slewed against the monotonic one (5 ms/s was seen on the development machine):
+    the stamp of a frame captured 10 ms ago reads 10 ms before the UNIX clock's now, however long
+    the run, as the ground station (monotonic − UNIX offset at arrival) needs it."""
+    from sim_bridge import mocap
+
+    start_mono, start_unix = time.monotonic(), time.time()
+    fake = {"mono": start_mono}
+    monkeypatch.setattr(mocap.time, "monotonic", lambda: fake["mono"])
+    monkeypatch.setattr(mocap.time, "time", lambda: start_unix + 1.005 * (fake["mono"] - start_mono))
+    for elapsed_s in (0.0, 20.0, 300.0):
+        fake["mono"] = start_mono + elapsed_s
+        stamp = mocap.unix_time_at(fake["mono"] - 0.010)
+        assert mocap.time.time() - stamp == pytest.approx(0.010, abs=1e-6), elapsed_s
