@@ -4,7 +4,7 @@ fitted from the truth (as a mass-damper, and with its latency fitted apart), det
 false switches, the largest body-rate command at a switch, and what the ground station identified
 beside the airframe's true values. With and without the accelerometer, and with a 20 % wrong mass.
 
-    python -m bench.felt [--out TABLE.md] [--airframes quad,small,heavy,iris]
+    python -m bench.felt [--out TABLE.md] [--airframes quad,small,heavy,iris] [--jerk-feedforward S]
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def fly(airframe: str, imu: bool, mass_error: float = 0.0) -> dict:
+def fly(airframe: str, imu: bool, mass_error: float = 0.0, jerk_filter_s: float = 0.0) -> dict:
     sys.path.insert(0, str(REPO / "tests"))
     from demo_helpers import scenario_config, true_values
     from lockstep import Lockstep
@@ -28,6 +28,7 @@ def fly(airframe: str, imu: bool, mass_error: float = 0.0) -> dict:
 
     sim = load_config(airframe=airframe)
     cfg = scenario_config("fig4", airframe).replace("estimator", imu_fusion=imu)
+    cfg = cfg.replace("controller", jerk_feedforward_filter_s=jerk_filter_s)
     if mass_error:
         cfg = cfg.replace("vehicle", mass_kg=sim.vehicle.mass_kg * (1 + mass_error))
     ls = Lockstep(cfg, sim, Scenario.load("fig4"))
@@ -36,7 +37,8 @@ def fly(airframe: str, imu: bool, mass_error: float = 0.0) -> dict:
     ls.land()
     r = ls.report()
     ident = ls.loop.identified
-    return {"airframe": airframe, "imu": imu, "mass_error": mass_error, "report": r, "true": true_values(sim),
+    return {"airframe": airframe, "imu": imu, "mass_error": mass_error, "jerk_filter_s": jerk_filter_s,
+            "report": r, "true": true_values(sim),
             "identified": {"hover": r["hover_thrust_identified"],
                            "gain": ls.loop.thrust.gain_m_s2(ls.loop.hover_thrust),
                            "drag_xy": None if ident is None else float(np.mean(ident.drag_ns_per_m[:2]))}}
@@ -51,7 +53,8 @@ def row(f: dict) -> str:
     mass = f"{t['mass']:.2f}" + (f" (told {t['mass'] * (1 + f['mass_error']):.2f})" if f["mass_error"] else "")
     delays = ", ".join(n(d, "{:.2f}") for d in r["detect_delay_s"])
     rates = max(r["switch_max_body_rate_rad_s"] or [math.nan])
-    return (f"| {f['airframe']} | {mass} | {'on' if f['imu'] else 'off'} | {n(r['apparent_mass_kg'])} | "
+    imu = ("on" if f["imu"] else "off") + (f", jerk ff {f['jerk_filter_s']:g} s" if f["jerk_filter_s"] else "")
+    return (f"| {f['airframe']} | {mass} | {imu} | {n(r['apparent_mass_kg'])} | "
             f"{n(r['apparent_damping_ns_per_m'])} | {n(r['impedance_mass_kg'])}, {n(r['impedance_damping_ns_per_m'])}, "
             f"{n(r['felt_latency_s'], '{:.2f}')} | {delays} | {r['false_switches']} | {rates:.2f} | "
             f"{n(i['hover'])} ({t['hover']:.3f}) | {n(i['gain'], '{:.1f}')} ({t['gain']:.1f}) | "
@@ -67,11 +70,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path)
     p.add_argument("--airframes", default="quad,small,heavy,iris")
+    p.add_argument("--jerk-feedforward", type=float, default=0.0, metavar="S",
+                   help="[controller] jerk_feedforward_filter_s for every flight (default 0: off, as configured)")
     args = p.parse_args(argv)
     flights = []
     for name in args.airframes.split(","):
         for imu, err in ((False, 0.0), (True, 0.0), (False, 0.2)):
-            f = fly(name, imu, err)
+            f = fly(name, imu, err, args.jerk_feedforward)
             print(row(f), flush=True)
             flights.append(f)
     table = HEADER + "\n" + "\n".join(row(f) for f in flights) + "\n"

@@ -57,6 +57,7 @@ class ControllerConfig:
     force_compensation: bool = field()
     torque_compensation_time_constant_s: float = _range(0.05, 100.0)
     torque_compensation_max_rad_s: float = _range(0.0, 2.0)
+    jerk_feedforward_filter_s: float = _range(0.0, 1.0)  # 0 = off; control/command_jerk.py
     rate_hz: float = _range(50.0, 1000.0)
 
 

@@ -8,6 +8,7 @@ the daemon, the TUI, the tests, the analysis and the benchmarks all drive this s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -18,6 +19,7 @@ from groundstation import frames, tuning
 from groundstation.config import Config
 from groundstation.control import noise_floor, trajectory
 from groundstation.control.admittance import Admittance
+from groundstation.control.command_jerk import CommandJerk
 from groundstation.control.position import PositionController, Reference, attitude_rates
 from groundstation.control.switching import SwitchingRule
 from groundstation.control.torque_compensation import TorqueCompensation
@@ -105,6 +107,8 @@ class ControlLoop:
         self.events: list[tuple[float, str]] = []  # (t_s, text); the runtime drains and logs them
         self.thrust = ThrustCurve(cfg.vehicle.hover_thrust)  # command → mass-normalized thrust
         self._torque_to_rate = cfg.vehicle.rate_time_constant_s / np.asarray(cfg.vehicle.inertia_kg_m2)
+        jerk_filter_s = cfg.controller.jerk_feedforward_filter_s
+        self._command_jerk = CommandJerk(jerk_filter_s) if jerk_filter_s > 0.0 else None
         self._torque_compensation = TorqueCompensation(cfg.controller.torque_compensation_time_constant_s,
                                                        cfg.controller.torque_compensation_max_rad_s)
         # f̂ in hover (world NED, N), which the switching rule and the admittance ignore; the position
@@ -348,8 +352,15 @@ class ControlLoop:
         else:
             torque_rate = None
             self._torque_compensation.reset()
+        ref = self.admittance.reference(self._yaw, self._yaw_rate())
+        if self._command_jerk is not None:
+            if compensate and self.mode in (Mode.POSITION, Mode.INTERACTION) and self.cfg.controller.force_compensation:
+                ref = dataclasses.replace(ref, jerk_ned_m_s3=self._command_jerk.update(
+                    dt, ref.accel_ned_m_s2, cancelled_n / self.cfg.vehicle.mass_kg, ref.jerk_ned_m_s3))
+            else:
+                self._command_jerk.reset()
         out = self.controller.update(
-            self.admittance.reference(self._yaw, self._yaw_rate()), st.position_ned_m, st.velocity_ned_m_s,
+            ref, st.position_ned_m, st.velocity_ned_m_s,
             st.q_frd_to_ned, cancelled_n if compensate else np.zeros(3), self.cfg.vehicle.mass_kg, torque_rate)
         self._tilt = out.tilt_rad
         thrust = self.thrust.command(out.thrust_m_s2)

@@ -74,3 +74,24 @@ def test_the_push_is_felt_as_the_admittance_and_nothing_else_moves(flown):
     assert after[0] - before[0] > 1.0, name  # carried north ...
     assert abs(after[2] - before[2]) <= off_axis_m and abs(after[1] - before[1]) <= off_axis_m, name  # ... only
     assert max(r["switch_max_body_rate_rad_s"]) <= switch_rate, name
+
+
+def test_the_jerk_feedforward_brings_a_light_vehicle_nearer_the_admittance():
+    """`[controller] jerk_feedforward_filter_s` (off by default): on the 250 g airframe the push
+    carries the vehicle ahead of eq. (3) while the attitude loop turns it, and the position loop
+    then pulls it back (felt D ~30 % high); fed the jerk of what it asks, it turns at once."""
+    def felt_error(filter_s: float) -> tuple[float, dict]:
+        cfg = scenario_config("push_x", "small").replace("controller", jerk_feedforward_filter_s=filter_s)
+        ls = Lockstep(cfg, load_config(airframe="small"), Scenario.load("push_x"))
+        ls.take_off_and_settle()
+        ls.run_until(ls.clock.origin_s + 18.0)
+        ls.land()
+        r = ls.report()
+        assert r["false_switches"] == 0 and len(r["interaction_intervals"]) == 1
+        return abs(r["apparent_mass_kg"] - 0.5) + abs(r["apparent_damping_ns_per_m"] - 0.5), r
+
+    off, r_off = felt_error(0.0)
+    on, r_on = felt_error(0.1)
+    print("felt D off / on:", r_off["apparent_damping_ns_per_m"], r_on["apparent_damping_ns_per_m"])
+    assert on < 0.6 * off, (r_off["apparent_damping_ns_per_m"], r_on["apparent_damping_ns_per_m"])
+    assert r_on["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.15)
