@@ -116,9 +116,9 @@ class MocapModel:
 def unix_time_at(mono_s: float) -> float:
     """The UNIX time of the monotonic instant `mono_s`, as the UNIX clock says now. Not a start
     offset held for the run: a UNIX clock being slewed (NTP, chrony, a VM's host sync) runs against
-    the monotonic one — 5 ms a second was measured on the development machine (December 2026) — and frames stamped
-    `unix0 + t` aged by that much a second, past the ground station's 0.1 s stale-pose limit within
-    20 s."""
+    the monotonic one (5 ms a second for a while on the development machine, December 2026), and
+    frames stamped `unix0 + t` then aged by that much a second, past the ground station's 0.1 s
+    stale-pose limit within 20 s."""
     return time.time() - (time.monotonic() - mono_s)
 
 
