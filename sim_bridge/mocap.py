@@ -113,13 +113,28 @@ class MocapModel:
         return frame
 
 
+UNIX_OFFSET_HOLD_S = 50e-6  # the UNIX − monotonic offset is kept while it stays within this of a fresh read
+_unix_offset_s: float | None = None
+
+
 def unix_time_at(mono_s: float) -> float:
-    """The UNIX time of the monotonic instant `mono_s`, as the UNIX clock says now. Not a start
-    offset held for the run: a UNIX clock being slewed (NTP, chrony, a VM's host sync) runs against
-    the monotonic one (5 ms a second for a while on the development machine, December 2026), and
-    frames stamped `unix0 + t` then aged by that much a second, past the ground station's 0.1 s
-    stale-pose limit within 20 s."""
-    return time.time() - (time.monotonic() - mono_s)
+    """The UNIX time of the monotonic instant `mono_s`. The UNIX − monotonic offset is read afresh
+    each call but kept while it stays within UNIX_OFFSET_HOLD_S, so frames on a regular grid keep
+    exactly regular stamps (a read between two preemptions would jitter them), and a slewed UNIX
+    clock (NTP, chrony, a VM's host sync; 5 ms a second for a while on the development machine,
+    December 2026) is followed within that: stamped `unix0 + t` for the whole run, frames aged by
+    the slew, past the ground station's 0.1 s stale-pose limit within 20 s."""
+    global _unix_offset_s
+    for _ in range(3):  # a pair of reads not split by a preemption
+        m1 = time.monotonic()
+        unix = time.time()
+        m2 = time.monotonic()
+        if m2 - m1 < 20e-6:
+            break
+    offset = unix - 0.5 * (m1 + m2)
+    if _unix_offset_s is None or abs(offset - _unix_offset_s) > UNIX_OFFSET_HOLD_S:
+        _unix_offset_s = offset
+    return mono_s + _unix_offset_s
 
 
 def pack_mocap_datagram(frame: MocapFrame, capture_unix_s: float, body_name: str) -> bytes:

@@ -119,17 +119,29 @@ async def test_live_stream_rate_latency_and_noise(vehicle: SimVehicle, mocap_soc
     assert {f["name"] for _, f in frames} == {"quad1"}
 
 
-def test_capture_stamps_follow_a_slewed_unix_clock(monkeypatch):
-    """A UNIX clock slewed against the monotonic one (5 ms/s was seen on the development machine):
-    the stamp of a frame captured 10 ms ago reads 10 ms before the UNIX clock's now, however long
-    the run, as the ground station (monotonic − UNIX offset at arrival) needs it."""
+@pytest.mark.parametrize("slew", [0.0005, 0.005])
+def test_capture_stamps_follow_a_slewed_unix_clock_and_stay_regular(monkeypatch, slew):
+    """A UNIX clock slewed against the monotonic one (NTP's most, 0.5 ms/s; 5 ms/s was seen on the
+    development machine): the stamp of a frame captured 10 ms ago reads 10 ms before the UNIX
+    clock's now, within the offset's hold, however long the run; between the hold's renewals a
+    regular grid keeps regular stamps."""
     from sim_bridge import mocap
 
     start_mono, start_unix = time.monotonic(), time.time()
     fake = {"mono": start_mono}
+    monkeypatch.setattr(mocap, "_unix_offset_s", None)
     monkeypatch.setattr(mocap.time, "monotonic", lambda: fake["mono"])
-    monkeypatch.setattr(mocap.time, "time", lambda: start_unix + 1.005 * (fake["mono"] - start_mono))
-    for elapsed_s in (0.0, 20.0, 300.0):
-        fake["mono"] = start_mono + elapsed_s
-        stamp = mocap.unix_time_at(fake["mono"] - 0.010)
-        assert mocap.time.time() - stamp == pytest.approx(0.010, abs=1e-6), elapsed_s
+    monkeypatch.setattr(mocap.time, "time", lambda: start_unix + (1 + slew) * (fake["mono"] - start_mono))
+    stamps = []
+    for k in range(30001):  # 300 s of 100 Hz frames
+        fake["mono"] = start_mono + 0.01 * k
+        stamps.append(mocap.unix_time_at(fake["mono"] - 0.010))
+        if k in (0, 2000, 30000):
+            age = mocap.time.time() - stamps[-1]
+            assert 0.010 - 1e-6 <= age <= 0.010 + mocap.UNIX_OFFSET_HOLD_S + 1e-6, k
+    gaps = np.diff(stamps)
+    renewals = np.flatnonzero(np.abs(gaps - 0.01) > 1e-6)
+    steps_per_renewal = mocap.UNIX_OFFSET_HOLD_S / (0.01 * slew)  # 10 at NTP's slew, 1 at 5 ms/s
+    assert len(renewals) <= len(gaps) / max(steps_per_renewal, 1.0) * 1.05 + 1
+    steady = np.delete(gaps, renewals)
+    assert steady.size == 0 or np.ptp(steady) < 1e-6  # exactly the grid (to UNIX time's float resolution)
