@@ -19,7 +19,7 @@ def test_a_growing_push_is_fed_forward_as_the_jerk_of_the_ask():
     jerk = CommandJerk(0.1)
     out = _run(jerk, 100, lambda t: push * t / 0.5, lambda t: push * t / 1.0)
     np.testing.assert_allclose(out, push * (1 / 0.5 - 1 / 1.0), rtol=1e-3)  # after 10 filter constants
-    # and halfway up after one filter constant (first-order)
+    # and 1 − 1/e of the way there after one filter constant (first-order)
     fresh = CommandJerk(0.1)
     early = _run(fresh, 11, lambda t: push * t / 0.5, lambda t: push * t / 1.0)
     assert early[0] == pytest.approx(3.0 * (1 - np.exp(-1.0)), rel=0.06)

@@ -222,7 +222,8 @@ async def test_the_mocap_stream_and_the_truth_log_are_on_the_clock_px4_steps(iri
     hover = hover_signal(config.vehicle)
     frames = []
     loop = asyncio.get_running_loop()
-    loop.add_reader(mocap_socket.fileno(), lambda: frames.append((time.monotonic(), time.time(), mocap_socket.recv(256))))
+    loop.add_reader(mocap_socket.fileno(),
+                    lambda: frames.append((time.monotonic(), time.time(), mocap_socket.recv(256))))
     px4_status = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         _, sensor = await px4.next()
@@ -248,7 +249,7 @@ async def test_the_mocap_stream_and_the_truth_log_are_on_the_clock_px4_steps(iri
     delays_s = []
     for arrival, arrival_unix, data in frames:
         *_, capture_unix_s, x, y, z, qw, qx, qy, qz = MOCAP_HEADER.unpack_from(data)
-        capture_sim_s = capture_unix_s + (arrival - arrival_unix) - hil.mono0_s  # on the UNIX clock of its arrival
+        capture_sim_s = capture_unix_s + (arrival - arrival_unix) - hil.mono0_s  # the UNIX clock at arrival
         delays_s.append(arrival - (hil.mono0_s + capture_sim_s))
         row = np.argmin(np.abs(rows["t_sim_s"] - capture_sim_s))
         if abs(rows["t_sim_s"][row] - capture_sim_s) < 1e-6:  # a truth row at the same instant: the same pose
