@@ -191,7 +191,9 @@ async def test_a_px4_that_falls_behind_is_waited_for_at_most_the_timeout_then_no
         assert np.all(np.diff(times_us) == STEP_US)  # PX4 still gets every step, in order
         # then the physics went on at wall pace without PX4 (after catching up the timeout's worth)
         assert 0.0 <= arrivals[-1] - (hil.mono0_s + times_us[-1] * 1e-6) < 0.015
-        assert np.diff(arrivals[arrivals > arrivals[0] + 0.03]).max() < 0.015
+        # at the step's pace, never again the timeout's wait (50 ms); under the suite's load this
+        # process is now and then scheduled 10-20 ms late (18 ms seen), which is not a wait for PX4
+        assert np.diff(arrivals[arrivals > arrivals[0] + 0.03]).max() < 0.035
         assert hil.stats["lockstep_timeouts"] == 1 and hil.stats["steps_ahead_of_px4"] >= len(received) - 1
         # PX4 catches up, answering every step it was sent (late), and then promptly for a while
         for msg in [silent] + [m for _, m in received]:
