@@ -70,7 +70,9 @@ class Imu:
     Vibration: the rotors' imbalance shakes the IMU once per revolution (x with sin, y with cos of
     the rotors' mean angle, z at twice the rate: the blade pass of two-bladed props), with the
     configured amplitudes at full speed scaled by (speed / max speed)^2, as an imbalance force is.
-    A sample takes the vibration at its instant (aliased, as a real IMU's is at a low sample rate).
+    A sample is the average over its interval, the vibration's too (PX4's VehicleIMU integrates the
+    sensor over IMU_INTEG_RATE's 5 ms before HIGHRES_IMU carries it): what is left of a tone faster
+    than the interval is aliased, as a real IMU's is.
     The rotor angle and mean speed come from the rigid body (Quadrotor.rotor_angle_rad).
     """
 
@@ -80,12 +82,20 @@ class Imu:
         self.accel = Triad(params.accel_bias_m_s2, params.accel_noise_m_s2_per_sqrt_hz, NormalStream(params.seed, 1))
         self._inv_max_speed2 = 1.0 / max_rotor_speed_rad_s**2
 
-    def _shake(self, amplitude: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float) -> tuple[float, float, float]:
+    def _shake(self, amplitude: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float,
+               dt_s: float) -> tuple[float, float, float]:
+        """The vibration averaged over the sample's interval dt_s, the rotors having turned at their
+        speed through it: a once-per-revolution tone averaged over a window of angle φ = ω·dt is
+        sinc(φ/2) of its amplitude at the window's middle angle. PX4's HIGHRES_IMU carries the
+        accelerometer integrated over IMU_INTEG_RATE's period (VehicleIMU); its rate loop's gyro is
+        low-pass filtered, of which the average over the loop's period is the simplest form."""
         level = rotor_speed_rad_s * rotor_speed_rad_s * self._inv_max_speed2
+        half = 0.5 * rotor_speed_rad_s * dt_s  # half the angle turned through the interval
+        middle = rotor_angle_rad - half
         return (
-            amplitude[0] * level * math.sin(rotor_angle_rad),
-            amplitude[1] * level * math.cos(rotor_angle_rad),
-            amplitude[2] * level * math.sin(2.0 * rotor_angle_rad),
+            amplitude[0] * level * _sinc(half) * math.sin(middle),
+            amplitude[1] * level * _sinc(half) * math.cos(middle),
+            amplitude[2] * level * _sinc(2.0 * half) * math.sin(2.0 * middle),
         )
 
     def read_gyro(
@@ -93,16 +103,20 @@ class Imu:
     ) -> tuple[float, float, float]:
         """The gyro's body rates (FRD, rad/s), averaged over dt_s, with the rotors at their mean
         angle and speed (rad, rad/s)."""
-        shake = self._shake(self.params.gyro_vibration_rad_s, rotor_angle_rad, rotor_speed_rad_s)
+        shake = self._shake(self.params.gyro_vibration_rad_s, rotor_angle_rad, rotor_speed_rad_s, dt_s)
         return self.gyro.measure(rate_frd_rad_s[0], rate_frd_rad_s[1], rate_frd_rad_s[2], dt_s, shake)
 
     def read_accel(
         self, specific_force_frd_m_s2: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float, dt_s: float
     ) -> tuple[float, float, float]:
         """The accelerometer's specific force (FRD, m/s^2; -g along z at rest), averaged over dt_s."""
-        shake = self._shake(self.params.accel_vibration_m_s2, rotor_angle_rad, rotor_speed_rad_s)
+        shake = self._shake(self.params.accel_vibration_m_s2, rotor_angle_rad, rotor_speed_rad_s, dt_s)
         f = specific_force_frd_m_s2
         return self.accel.measure(f[0], f[1], f[2], dt_s, shake)
+
+
+def _sinc(x: float) -> float:
+    return math.sin(x) / x if abs(x) > 1e-6 else 1.0
 
 
 class Magnetometer:

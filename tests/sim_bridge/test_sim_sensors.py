@@ -45,10 +45,27 @@ def test_vibration_is_once_per_revolution_and_grows_with_rotor_speed_squared() -
     assert still == (0.0, 0.0, 0.0)  # rotors stopped: no vibration
     angles = np.linspace(0.0, 2.0 * math.pi, 400, endpoint=False)
     for speed, level in ((1000.0, 1.0), (500.0, 0.25)):
-        shake = np.array([sensor.read_accel((0.0, 0.0, 0.0), a, speed, 0.005) for a in angles])
+        shake = np.array([sensor.read_accel((0.0, 0.0, 0.0), a, speed, 1e-7) for a in angles])  # an instant
         assert np.abs(shake).max(axis=0) == pytest.approx([2.0 * level, 2.0 * level, 4.0 * level], rel=1e-3)
-        assert shake[:, 0] == pytest.approx(2.0 * level * np.sin(angles))  # x with the rotor angle
-        assert shake[:, 2] == pytest.approx(4.0 * level * np.sin(2.0 * angles))  # z at the blade pass
+        assert shake[:, 0] == pytest.approx(2.0 * level * np.sin(angles), abs=1e-3)  # x with the rotor angle
+        assert shake[:, 2] == pytest.approx(4.0 * level * np.sin(2.0 * angles), abs=1e-3)  # z at the blade pass
+
+
+@pytest.mark.parametrize("speed_rad_s", [300.0, 575.0, 1634.0])
+def test_a_sample_is_the_vibration_averaged_over_its_interval(speed_rad_s: float) -> None:
+    """What PX4's IMU integration does to the rotors' tone: the sample equals the mean of the
+    instantaneous vibration over the interval the rotors turned through before it."""
+    sensor = imu(accel_noise_m_s2_per_sqrt_hz=0.0, accel_bias_m_s2=(0.0, 0.0, 0.0), accel_vibration_m_s2=(2.0, 2.0, 4.0))
+    dt_s = 0.005
+    for angle in (0.0, 0.7, 2.9):
+        averaged = sensor.read_accel((0.0, 0.0, 0.0), angle, speed_rad_s, dt_s)
+        earlier = angle - speed_rad_s * np.linspace(0.0, dt_s, 20001)
+        instants = np.array([sensor.read_accel((0.0, 0.0, 0.0), a, speed_rad_s, 1e-9) for a in earlier[::50]])
+        assert averaged == pytest.approx(instants.mean(axis=0), abs=0.01 * 2.0 * (speed_rad_s / 1000.0) ** 2)
+    # a tone near the interval's own rate is mostly gone; a slow one is kept
+    peak = max(abs(sensor.read_accel((0.0, 0.0, 0.0), a, speed_rad_s, dt_s)[0]) for a in np.linspace(0, 6.3, 200))
+    half = 0.5 * speed_rad_s * dt_s
+    assert peak == pytest.approx(2.0 * (speed_rad_s / 1000.0) ** 2 * abs(math.sin(half) / half), rel=1e-3)
 
 
 def test_the_gyro_noise_does_not_depend_on_how_often_the_accelerometer_is_read() -> None:
