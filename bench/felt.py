@@ -4,7 +4,7 @@ fitted from the truth (as a mass-damper, and with its latency fitted apart), det
 false switches, the largest body-rate command at a switch, and what the ground station identified
 beside the airframe's true values. With and without the accelerometer, and with a 20 % wrong mass.
 
-    python -m bench.felt [--out TABLE.md] [--airframes quad,small,heavy,iris] [--jerk-feedforward S]
+    python -m bench.felt [--out TABLE.md] [--airframes quad,small,heavy,iris] [--jerk-feedforward auto|on|off]
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def fly(airframe: str, imu: bool, mass_error: float = 0.0, jerk_filter_s: float = 0.0) -> dict:
+def fly(airframe: str, imu: bool, mass_error: float = 0.0, jerk_mode: str | None = None) -> dict:
     sys.path.insert(0, str(REPO / "tests"))
     from demo_helpers import scenario_config, true_values
     from lockstep import Lockstep
@@ -28,7 +28,8 @@ def fly(airframe: str, imu: bool, mass_error: float = 0.0, jerk_filter_s: float 
 
     sim = load_config(airframe=airframe)
     cfg = scenario_config("fig4", airframe).replace("estimator", imu_fusion=imu)
-    cfg = cfg.replace("controller", jerk_feedforward_filter_s=jerk_filter_s)
+    if jerk_mode is not None:
+        cfg = cfg.replace("controller", jerk_feedforward=jerk_mode)
     if mass_error:
         cfg = cfg.replace("vehicle", mass_kg=sim.vehicle.mass_kg * (1 + mass_error))
     ls = Lockstep(cfg, sim, Scenario.load("fig4"))
@@ -37,7 +38,7 @@ def fly(airframe: str, imu: bool, mass_error: float = 0.0, jerk_filter_s: float 
     ls.land()
     r = ls.report()
     ident = ls.loop.identified
-    return {"airframe": airframe, "imu": imu, "mass_error": mass_error, "jerk_filter_s": jerk_filter_s,
+    return {"airframe": airframe, "imu": imu, "mass_error": mass_error, "jerk_on": ls.loop.jerk_feedforward_on,
             "report": r, "true": true_values(sim),
             "identified": {"hover": r["hover_thrust_identified"],
                            "gain": ls.loop.thrust.gain_m_s2(ls.loop.hover_thrust),
@@ -53,7 +54,7 @@ def row(f: dict) -> str:
     mass = f"{t['mass']:.2f}" + (f" (told {t['mass'] * (1 + f['mass_error']):.2f})" if f["mass_error"] else "")
     delays = ", ".join(n(d, "{:.2f}") for d in r["detect_delay_s"])
     rates = max(r["switch_max_body_rate_rad_s"] or [math.nan])
-    imu = ("on" if f["imu"] else "off") + (f", jerk ff {f['jerk_filter_s']:g} s" if f["jerk_filter_s"] else "")
+    imu = ("on" if f["imu"] else "off") + (", jerk ff" if f["jerk_on"] else "")
     return (f"| {f['airframe']} | {mass} | {imu} | {n(r['apparent_mass_kg'])} | "
             f"{n(r['apparent_damping_ns_per_m'])} | {n(r['impedance_mass_kg'])}, {n(r['impedance_damping_ns_per_m'])}, "
             f"{n(r['felt_latency_s'], '{:.2f}')} | {delays} | {r['false_switches']} | {rates:.2f} | "
@@ -70,8 +71,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path)
     p.add_argument("--airframes", default="quad,small,heavy,iris")
-    p.add_argument("--jerk-feedforward", type=float, default=0.0, metavar="S",
-                   help="[controller] jerk_feedforward_filter_s for every flight (default 0: off, as configured)")
+    p.add_argument("--jerk-feedforward", choices=("auto", "on", "off"),
+                   help="[controller] jerk_feedforward for every flight (default: as configured, auto)")
     args = p.parse_args(argv)
     flights = []
     for name in args.airframes.split(","):

@@ -57,7 +57,8 @@ class ControllerConfig:
     force_compensation: bool = field()
     torque_compensation_time_constant_s: float = _range(0.05, 100.0)
     torque_compensation_max_rad_s: float = _range(0.0, 2.0)
-    jerk_feedforward_filter_s: float = _range(0.0, 1.0)  # 0 = off; control/command_jerk.py
+    jerk_feedforward: str = field()  # JERK_FEEDFORWARD_MODES; control/command_jerk.py
+    jerk_feedforward_filter_s: float = _range(0.0, 1.0, open_lo=True)
     rate_hz: float = _range(50.0, 1000.0)
 
 
@@ -150,6 +151,7 @@ class SafetyConfig:
 
 
 MOCAP_LOSS_ACTIONS = ("px4_land", "offboard_land")
+JERK_FEEDFORWARD_MODES = ("auto", "on", "off")
 
 
 @dataclass(frozen=True)
@@ -511,6 +513,8 @@ def _cross_check(cfg: Config) -> None:
         raise ConfigError(f"[controller] thrust_min = {c.thrust_min} must be below thrust_max = {c.thrust_max}")
     if not c.thrust_min < cfg.vehicle.hover_thrust < c.thrust_max:
         raise ConfigError(f"[vehicle] hover_thrust = {cfg.vehicle.hover_thrust} must lie between the controller's thrust limits")
+    if c.jerk_feedforward not in JERK_FEEDFORWARD_MODES:
+        raise ConfigError(f"[controller] jerk_feedforward = {c.jerk_feedforward!r}: expected one of {', '.join(JERK_FEEDFORWARD_MODES)}")
     if cfg.trajectory.kind not in TRAJECTORY_KINDS:
         raise ConfigError(f"[trajectory] kind = {cfg.trajectory.kind!r}: expected one of {', '.join(TRAJECTORY_KINDS)}")
     if cfg.trajectory.kind == "waypoints" and not cfg.trajectory.waypoints:

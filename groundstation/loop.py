@@ -17,7 +17,7 @@ import numpy as np
 
 from groundstation import frames, tuning
 from groundstation.config import Config
-from groundstation.control import noise_floor, trajectory
+from groundstation.control import command_jerk, noise_floor, trajectory
 from groundstation.control.admittance import Admittance
 from groundstation.control.command_jerk import CommandJerk
 from groundstation.control.position import PositionController, Reference, attitude_rates
@@ -25,6 +25,7 @@ from groundstation.control.switching import SwitchingRule
 from groundstation.control.torque_compensation import TorqueCompensation
 from groundstation.control.yaw_admittance import YawAdmittance
 from groundstation.estimation import CommandHistory, ForceEstimator, ImuQueue, ImuSample
+from groundstation.estimation.imu import merged
 from groundstation.identification import flight_id
 from groundstation.identification.hover import HoverTracker
 from groundstation.identification.thrust_curve import ThrustCurve
@@ -44,6 +45,9 @@ IMU_SETTLE_S, IMU_SKIP_S = 1.0, 0.25
 # sample is itself a mean over PX4's integration interval; measured in lockstep with the IMU out
 # of phase with the mocap, felt M and D moved by under 1.5 % and f̂ on the plateaus no worse
 IMU_AT_POSE_S = 0.010
+# samples this close together are fused as their mean (estimation.imu.merged): HIGHRES_IMU at PX4's
+# 200 Hz integration rate for one update per 100 Hz pose
+IMU_MERGE_S = 0.0055
 RATE_FIT_MIN_R2 = 0.6  # a rate-loop fit explaining less of the measured rates is not used
 ON_TRAJECTORY_M, ON_TRAJECTORY_M_S = 0.002, 0.005  # K > 0: back on Λd, the spring's work is done
 TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes the rest of the error
@@ -107,8 +111,9 @@ class ControlLoop:
         self.events: list[tuple[float, str]] = []  # (t_s, text); the runtime drains and logs them
         self.thrust = ThrustCurve(cfg.vehicle.hover_thrust)  # command → mass-normalized thrust
         self._torque_to_rate = cfg.vehicle.rate_time_constant_s / np.asarray(cfg.vehicle.inertia_kg_m2)
-        jerk_filter_s = cfg.controller.jerk_feedforward_filter_s
-        self._command_jerk = CommandJerk(jerk_filter_s) if jerk_filter_s > 0.0 else None
+        self._command_jerk = CommandJerk(cfg.controller.jerk_feedforward_filter_s)
+        self._jerk_on = False
+        self._choose_jerk_feedforward(0.0, announce=True)
         self._torque_compensation = TorqueCompensation(cfg.controller.torque_compensation_time_constant_s,
                                                        cfg.controller.torque_compensation_max_rad_s)
         # f̂ in hover (world NED, N), which the switching rule and the admittance ignore; the position
@@ -229,8 +234,24 @@ class ControlLoop:
         self.switching.set_params(new.switching)
         if section == "controller":
             self.controller = PositionController(new.controller)
+            self._command_jerk = CommandJerk(new.controller.jerk_feedforward_filter_s)
         self.events.append((now_s, f"tuning [{section}] {values} applied"))
+        self._choose_jerk_feedforward(now_s)
         return True, ""
+
+    @property
+    def jerk_feedforward_on(self) -> bool:
+        return self._jerk_on
+
+    def _choose_jerk_feedforward(self, now_s: float, announce: bool = False) -> None:
+        """`[controller] jerk_feedforward` for the mass and M now (command_jerk.wanted); said when it changes."""
+        on, why = command_jerk.wanted(self.cfg.controller.jerk_feedforward, self.cfg.vehicle.mass_kg,
+                                      self.cfg.admittance.mass_kg)
+        if announce or on != self._jerk_on:
+            self.events.append((now_s, why))
+        if not on:
+            self._command_jerk.reset()
+        self._jerk_on = on
 
     @property
     def hover_thrust(self) -> float:
@@ -254,6 +275,7 @@ class ControlLoop:
         self._est_t_s = None
         self._pred = self._est = None
         self.events.append((now_s, f"mass {mass_kg:.3f} kg ({source})"))
+        self._choose_jerk_feedforward(now_s)
 
     def set_thrust_model(self, now_s: float, px4_factor: float, source: str) -> None:
         """PX4's THR_MDL_FAC as the vehicle has it; until identified otherwise, taken as right."""
@@ -353,7 +375,7 @@ class ControlLoop:
             torque_rate = None
             self._torque_compensation.reset()
         ref = self.admittance.reference(self._yaw, self._yaw_rate())
-        if self._command_jerk is not None:
+        if self._jerk_on:
             if compensate and self.mode in (Mode.POSITION, Mode.INTERACTION) and self.cfg.controller.force_compensation:
                 ref = dataclasses.replace(ref, jerk_ned_m_s3=self._command_jerk.update(
                     dt, ref.accel_ned_m_s2, cancelled_n / self.cfg.vehicle.mass_kg, ref.jerk_ned_m_s3))
@@ -664,7 +686,7 @@ class ControlLoop:
 
     def _fuse_imu_until(self, t_s: float) -> None:
         """Predict to each waiting accelerometer sample taken before t_s and fuse it, oldest first."""
-        for sample in self.imu.due(t_s, self._est_t_s):
+        for sample in merged(self.imu.due(t_s, self._est_t_s), IMU_MERGE_S):
             u, w = self._history.mean(self._est_t_s, sample.t_s)
             self.estimator.predict(sample.t_s, self.thrust.accel_m_s2(u), w)
             self._est_t_s = sample.t_s
@@ -701,7 +723,7 @@ class ControlLoop:
             u, w = self._history.mean(self._est_t_s, pose.t_s)
             self.estimator.predict(pose.t_s, self.thrust.accel_m_s2(u), w)
             start, self._est_t_s = self._est_t_s, pose.t_s
-            for sample in self.imu.due(pose.t_s, start):
+            for sample in merged(self.imu.due(pose.t_s, start), IMU_MERGE_S):
                 self._fuse_imu_here(sample)
             _, self._nis = self.estimator.update(pose)
         self._est_t_s = pose.t_s

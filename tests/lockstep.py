@@ -26,6 +26,7 @@ from sim_bridge.flight_controller import Multicopter
 from sim_bridge.mocap import MocapModel
 from sim_bridge.params import SimConfig
 from sim_bridge.scenario import Scenario, ScenarioClock
+from sim_bridge.simulation import IMU_INTEGRATION_S
 
 
 @dataclass
@@ -69,7 +70,7 @@ class Trace:
 
 
 WATCHDOG_S = 0.015
-IMU_PERIOD_S, IMU_LATENCY_S = 0.01, 0.003  # HIGHRES_IMU at 100 Hz over a link a little faster than the mocap
+IMU_LATENCY_S = 0.003  # HIGHRES_IMU (at [link] imu_hz) over a link a little faster than the mocap
 
 
 class Lockstep:
@@ -97,7 +98,8 @@ class Lockstep:
         self.manual_force_ned_n = np.zeros(3)
         self.mocap_on = True  # a test switches the mocap off to fly a mocap loss
         self._last_tick_s = 0.0
-        self._next_imu_s = IMU_PERIOD_S
+        self._imu_period_s = 1.0 / cfg.link.imu_hz
+        self._next_imu_s = self._imu_period_s
         self._imu_pending: list[ImuSample] = []
 
     def run_until(self, t_end_s: float, stop=None) -> None:
@@ -113,10 +115,10 @@ class Lockstep:
                 pose = Pose(frame.capture_t_s, np.array(frame.position_ned_m), np.array(frame.quat_wxyz), "quad1")
                 self._pending.append((frame.send_t_s, pose))
             if self.t_s + 1e-9 >= self._next_imu_s:  # HIGHRES_IMU, as the link would hand it over
-                self._next_imu_s += IMU_PERIOD_S
+                self._next_imu_s += self._imu_period_s
                 q = self.quad
                 accel = self.vehicle_model.imu.read_accel(q.specific_force_floats(), q.rotor_angle_rad,
-                                                          q.mean_rotor_speed_rad_s, IMU_PERIOD_S)
+                                                          q.mean_rotor_speed_rad_s, IMU_INTEGRATION_S)
                 self._imu_pending.append(ImuSample(self.t_s, np.array(accel)))
             while self._imu_pending and self._imu_pending[0].t_s + IMU_LATENCY_S <= self.t_s + 1e-9:
                 self.loop.on_imu(self._imu_pending.pop(0))

@@ -9,6 +9,7 @@ accelerometer and with a wrong mass, is bench/felt.py's (docs/felt_dynamics.md).
 import numpy as np
 import pytest
 from demo_helpers import scenario_config, true_values
+from groundstation.loop import ControlLoop
 from lockstep import Lockstep
 
 from sim_bridge import airframes
@@ -41,19 +42,17 @@ def test_the_ground_station_identifies_what_it_was_not_told(flown):
     assert any(text.startswith(f"command delay {delay * 1e3:.0f} ms") for _, text in ls.loop.events), name
 
 
-# what each airframe is held to: the issue's targets (felt M and D within 10 %, the hold height
-# within 0.03 m after a sideways push) on the default airframe; on the others what they showed
-# (docs/felt_dynamics.md), so that none gets worse: the small vehicle's damping reads a third high
-# (it falls behind its reference), the heavy one's hold height and iris's sideways hold move up to
-# 8 cm (the force they leak off the push's axis). The body rate commanded about a switch: 0.5 rad/s
-# is the PX4 issue's bound (these fly 0.41-0.50; the entry's old blend asked 0.9-1.0); a vehicle
-# lighter than M must lean into a growing push as fast as it grows (small: 1.1 rad/s for push_x's
-# 0.2 s ramp), which is the push's doing, not the switch's
+# what each airframe is held to: the issue's targets (felt M and D within 10 %, the hold point within
+# 0.03 m off the push's axis) on every airframe, but the heavy one's hold height, which a sideways push
+# lifts by 3-4 cm (f̂ reads -0.06 N vertical while it leans, of the 1 N push). The body rate commanded about a switch: 0.5 rad/s is
+# the PX4 issue's bound (these fly 0.41-0.54; the entry's old blend asked 0.9-1.0); a vehicle lighter
+# than M must lean into a growing push as fast as it grows (small: 1.1 rad/s for push_x's 0.2 s
+# ramp), which is the push's doing, not the switch's
 TOLERANCE = {  # felt M, felt D (relative), hold-point change off the push's axis (m), switch body rate (rad/s)
     "quad": (0.10, 0.10, 0.03, 0.55),
-    "small": (0.20, 0.40, 0.05, 1.5),
-    "heavy": (0.15, 0.15, 0.10, 0.55),
-    "iris": (0.15, 0.15, 0.10, 0.55),
+    "small": (0.10, 0.10, 0.03, 1.5),
+    "heavy": (0.10, 0.10, 0.05, 0.55),
+    "iris": (0.10, 0.10, 0.03, 0.55),
 }
 
 
@@ -76,22 +75,29 @@ def test_the_push_is_felt_as_the_admittance_and_nothing_else_moves(flown):
     assert max(r["switch_max_body_rate_rad_s"]) <= switch_rate, name
 
 
-def test_the_jerk_feedforward_brings_a_light_vehicle_nearer_the_admittance():
-    """`[controller] jerk_feedforward_filter_s` (off by default): on the 250 g airframe the push
-    carries the vehicle ahead of eq. (3) while the attitude loop turns it, and the position loop
-    then pulls it back (felt D ~30 % high); fed the jerk of what it asks, it turns at once."""
-    def felt_error(filter_s: float) -> tuple[float, dict]:
-        cfg = scenario_config("push_x", "small").replace("controller", jerk_feedforward_filter_s=filter_s)
+def test_auto_feeds_the_jerk_forward_on_a_vehicle_lighter_than_m_and_brings_it_nearer_the_admittance():
+    """`[controller] jerk_feedforward = "auto"`: on the 250 g airframe (lighter than M = 0.5 kg) the
+    push carries the vehicle ahead of eq. (3) while the attitude loop turns it, and the position
+    loop then pulls it back (felt D ~25 % high); fed the jerk of what it asks, it turns at once.
+    A vehicle heavier than M flies without it."""
+    def felt_error(mode: str) -> tuple[float, dict, bool]:
+        cfg = scenario_config("push_x", "small").replace("controller", jerk_feedforward=mode)
         ls = Lockstep(cfg, load_config(airframe="small"), Scenario.load("push_x"))
         ls.take_off_and_settle()
         ls.run_until(ls.clock.origin_s + 18.0)
         ls.land()
         r = ls.report()
         assert r["false_switches"] == 0 and len(r["interaction_intervals"]) == 1
-        return abs(r["apparent_mass_kg"] - 0.5) + abs(r["apparent_damping_ns_per_m"] - 0.5), r
+        return abs(r["apparent_mass_kg"] - 0.5) + abs(r["apparent_damping_ns_per_m"] - 0.5), r, ls.loop.jerk_feedforward_on
 
-    off, r_off = felt_error(0.0)
-    on, r_on = felt_error(0.1)
-    print("felt D off / on:", r_off["apparent_damping_ns_per_m"], r_on["apparent_damping_ns_per_m"])
-    assert on < 0.6 * off, (r_off["apparent_damping_ns_per_m"], r_on["apparent_damping_ns_per_m"])
-    assert r_on["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.15)
+    off, r_off, was_on = felt_error("off")
+    assert not was_on
+    auto, r_auto, was_on = felt_error("auto")
+    assert was_on
+    print("felt D off / auto:", r_off["apparent_damping_ns_per_m"], r_auto["apparent_damping_ns_per_m"])
+    assert auto < 0.6 * off, (r_off["apparent_damping_ns_per_m"], r_auto["apparent_damping_ns_per_m"])
+    assert r_auto["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=0.10)
+    assert r_auto["apparent_mass_kg"] == pytest.approx(0.5, rel=0.10)
+    heavier = ControlLoop(scenario_config("push_x", "quad"))
+    assert not heavier.jerk_feedforward_on
+    assert any(text.startswith("jerk feed-forward off: the vehicle (1.08 kg) is not lighter") for _, text in heavier.events)

@@ -13,14 +13,28 @@ fast as the ask changes. f̂ is noisy, so both derivatives are taken through a f
 (`[controller] jerk_feedforward_filter_s`); a reference with a jerk of its own (braking) gives that
 one instead of its derivative. World NED, m/s³.
 
-Off by default: f̂'s noise, differentiated, doubles the body-rate commands' noise in hover (quad
-lockstep 0.064 → 0.129 rad/s RMS at 0.1 s) and adds ~0.2 rad/s at the switches, past the 0.5 rad/s
-the switches are held to on PX4 (docs/felt_dynamics.md has the figures).
+`[controller] jerk_feedforward` = "auto" (the default) feeds it forward on a vehicle lighter than
+the admittance's M, where it is needed: that vehicle leans against every push (a_r − f̂/m points
+against the hand), and without it is carried ahead of eq. (3) while it turns (the 250 g airframe:
+felt D +20 %, +6 % with it). On a heavier one it gains a few % of D but its body rates about the
+switches pass the 0.5 rad/s they are held to (issue 15), and f̂'s noise, differentiated, doubles
+the body-rate noise in hover (docs/felt_dynamics.md has the figures): "auto" leaves it off there.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+
+def wanted(mode: str, vehicle_mass_kg: float, admittance_mass_kg) -> tuple[bool, str]:
+    """Whether to feed the jerk forward for `[controller] jerk_feedforward` = mode, and why."""
+    lightest_m = float(np.min(admittance_mass_kg))
+    if mode != "auto":
+        return mode == "on", f"jerk feed-forward {mode} (configured)"
+    if vehicle_mass_kg < lightest_m:
+        return True, (f"jerk feed-forward on: the vehicle ({vehicle_mass_kg:g} kg) is lighter than the admittance's "
+                      f"M ({lightest_m:g} kg) and leans against every push")
+    return False, f"jerk feed-forward off: the vehicle ({vehicle_mass_kg:g} kg) is not lighter than M ({lightest_m:g} kg)"
 
 
 class CommandJerk:

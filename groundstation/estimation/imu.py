@@ -81,3 +81,28 @@ class ImuQueue:
         fresh = [sample for t, _, sample in taken if t >= filter_t_s - TIME_TOLERANCE_S]
         self.late += len(taken) - len(fresh)
         return fresh
+
+
+def merged(samples: list[ImuSample], span_s: float) -> list[ImuSample]:
+    """Consecutive samples (oldest first) within `span_s` of the first of their group, each group
+    as one: its mean, at its mean time. HIGHRES_IMU is already a mean over PX4's integration
+    interval, so the mean of back-to-back samples is the mean over their joint interval, centred
+    where the times' mean says; one UKF update of it costs half of two, and its noise (measured so
+    by the hover calibration) carries what both did. Averaging also cuts the rotors' tone further."""
+    out: list[ImuSample] = []
+    group: list[ImuSample] = []
+    for sample in samples:
+        if group and sample.t_s - group[0].t_s > span_s:
+            out.append(_mean(group))
+            group = []
+        group.append(sample)
+    if group:
+        out.append(_mean(group))
+    return out
+
+
+def _mean(group: list[ImuSample]) -> ImuSample:
+    if len(group) == 1:
+        return group[0]
+    t = sum(s.t_s for s in group) / len(group)
+    return ImuSample(t, np.mean([s.specific_force_frd_m_s2 for s in group], axis=0))

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from groundstation.control.command_jerk import CommandJerk
+from groundstation.control.command_jerk import CommandJerk, wanted
 
 DT = 0.01
 
@@ -42,3 +42,14 @@ def test_steady_inputs_feed_nothing_and_reset_forgets():
     np.testing.assert_array_equal(out, np.zeros(3))
     out = _run(jerk, 100, lambda t: np.array([9.0, 9.0, 9.0]), lambda t: np.ones(3))
     np.testing.assert_allclose(out, np.zeros(3), atol=1e-12)
+
+
+@pytest.mark.parametrize("mode, vehicle_kg, expected", [
+    ("auto", 0.25, True), ("auto", 0.5, False), ("auto", 1.08, False),
+    ("on", 2.0, True), ("off", 0.25, False),
+])
+def test_auto_feeds_forward_only_on_a_vehicle_lighter_than_the_lightest_m(mode, vehicle_kg, expected):
+    on, why = wanted(mode, vehicle_kg, [0.5, 0.5, 0.8])
+    assert on is expected
+    assert why.startswith(f"jerk feed-forward {'on' if expected else 'off'}")
+    assert ("configured" in why) == (mode != "auto")

@@ -8,6 +8,7 @@ import pytest
 
 from groundstation import config, frames
 from groundstation.estimation import ForceEstimator, ImuQueue, ImuSample, accel, model
+from groundstation.estimation.imu import merged
 from groundstation.estimation.layout import ATT, FORCE, N_STATE, VEL
 from force_response import hover_noise, step_response
 from quadrotor_truth import DRAG_NS_PER_M, Quadrotor, hover_command
@@ -66,6 +67,29 @@ def test_queue_is_bounded_and_keeps_nothing_with_fusion_off(cfg):
     off = ImuQueue(dataclasses.replace(cfg.estimator, imu_fusion=False))
     off.push(_sample(0.0))
     assert len(off) == 0 and off.due(1.0, 0.0) == []
+
+
+def test_back_to_back_samples_are_merged_into_their_mean_at_their_mean_time():
+    a = ImuSample(1.000, np.array([0.2, -0.1, -9.7]))
+    b = ImuSample(1.005, np.array([0.4, 0.1, -9.9]))
+    c = ImuSample(1.011, np.array([1.0, 1.0, -9.0]))  # farther than the span from b's group
+    one, two = merged([a, b, c], 0.0055)
+    assert one.t_s == pytest.approx(1.0025) and one.specific_force_frd_m_s2 == pytest.approx([0.3, 0.0, -9.8])
+    assert two is c  # alone in its group: handed over as it came
+    assert [s.t_s for s in merged([a, b, c], 0.001)] == [1.000, 1.005, 1.011]
+    assert merged([], 0.0055) == []
+
+
+def test_the_mean_of_two_samples_has_the_noise_of_one_over_their_joint_interval():
+    """Why merging loses nothing the UKF would use: white noise of density N read over 5 ms has
+    σ = N/√0.005; the mean of two such back-to-back reads has the σ of one 10 ms read."""
+    rng = np.random.default_rng(3)
+    density = 2e-3
+    reads = density / np.sqrt(0.005) * rng.standard_normal((40000, 3))
+    samples = [ImuSample(0.005 * k, reads[k]) for k in range(len(reads))]
+    means = np.array([s.specific_force_frd_m_s2 for s in merged(samples, 0.0055)])
+    assert len(means) == len(samples) // 2
+    assert means.std(axis=0) == pytest.approx([density / np.sqrt(0.010)] * 3, rel=0.02)
 
 
 def test_update_imu_contract(cfg):

@@ -31,9 +31,12 @@ def test_a_crossing_shorter_than_the_dwell_leaves_the_reference_where_it_was():
     ls = flight([Push(12.0, 0.25, (0.8, 0.0, 0.0), ramp_s=0.02)])
     hold = ls.loop.admittance.position_ned_m.copy()
     t0 = ls.clock.origin_s
-    ls.run_until(t0 + 12.3)
-    assert ls.loop._speculating  # the reference was already yielding to it
-    moved = np.linalg.norm(ls.loop.admittance.position_ned_m - hold)
+    ls.run_until(t0 + 12.3, stop=lambda s: s.loop._speculating)
+    assert ls.loop._speculating  # the reference was already yielding to it ...
+    moved = 0.0
+    while ls.loop._speculating and ls.t_s < t0 + 13.0:  # ... until the crossing ended
+        ls.run_until(ls.t_s + 0.005)
+        moved = max(moved, float(np.linalg.norm(ls.loop.admittance.position_ned_m - hold)))
     ls.run_until(t0 + 16.0)
     assert "interaction" not in ls.trace.mode
     assert moved > 0.002
