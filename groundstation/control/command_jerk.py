@@ -14,7 +14,7 @@ fast as the ask changes. f̂ is noisy, so both derivatives are taken through a f
 one instead of its derivative. World NED, m/s³.
 
 `[controller] jerk_feedforward` = "auto" (the default) feeds it forward on a vehicle lighter than
-the admittance's M, where it is needed: that vehicle leans against every push (a_r − f̂/m points
+the admittance's M on every axis, where it is needed: that vehicle leans against every push (a_r − f̂/m points
 against the hand), and without it is carried ahead of eq. (3) while it turns (the 250 g airframe:
 felt D +20 %, +6 % with it). On a heavier one it gains a few % of D but its body rates about the
 switches pass the 0.5 rad/s they are held to (issue 15), and f̂'s noise, differentiated, doubles
