@@ -62,7 +62,7 @@ def test_the_push_is_felt_as_the_admittance_and_nothing_else_moves(flown):
     r = ls.report()
     assert r["takeoff_ok"] and r["landed_ok"], name
     assert r["false_switches"] == 0 and len(r["interaction_intervals"]) == 1, name
-    assert r["detect_delay_s"][0] <= 0.3 + 0.2, name
+    assert r["detect_delay_s"][0] <= 0.3 + 0.1, name  # the dwell + 0.1 s after the true force crossed 0.3 N
     assert r["apparent_mass_kg"] == pytest.approx(0.5, rel=rel_m), name
     assert r["apparent_damping_ns_per_m"] == pytest.approx(0.5, rel=rel_d), name
     a = ls.trace.arrays()
