@@ -686,7 +686,10 @@ class ControlLoop:
 
     def _fuse_imu_until(self, t_s: float) -> None:
         """Predict to each waiting accelerometer sample taken before t_s and fuse it, oldest first."""
-        for sample in merged(self.imu.due(t_s, self._est_t_s), IMU_MERGE_S):
+        self._fuse_imu_samples(merged(self.imu.due(t_s, self._est_t_s), IMU_MERGE_S))
+
+    def _fuse_imu_samples(self, samples: list[ImuSample]) -> None:
+        for sample in samples:
             u, w = self._history.mean(self._est_t_s, sample.t_s)
             self.estimator.predict(sample.t_s, self.thrust.accel_m_s2(u), w)
             self._est_t_s = sample.t_s
@@ -719,11 +722,14 @@ class ControlLoop:
         if self._est_t_s is None:
             self.estimator.initialize(pose, pose.t_s)
         else:
-            self._fuse_imu_until(pose.t_s - IMU_AT_POSE_S)
+            # merged before they are split by time: a pair astride pose − IMU_AT_POSE_S is one sample
+            samples = merged(self.imu.due(pose.t_s, self._est_t_s), IMU_MERGE_S)
+            at_pose = [s for s in samples if s.t_s >= pose.t_s - IMU_AT_POSE_S]
+            self._fuse_imu_samples(samples[:len(samples) - len(at_pose)])
             u, w = self._history.mean(self._est_t_s, pose.t_s)
             self.estimator.predict(pose.t_s, self.thrust.accel_m_s2(u), w)
-            start, self._est_t_s = self._est_t_s, pose.t_s
-            for sample in merged(self.imu.due(pose.t_s, start), IMU_MERGE_S):
+            self._est_t_s = pose.t_s
+            for sample in at_pose:
                 self._fuse_imu_here(sample)
             _, self._nis = self.estimator.update(pose)
         self._est_t_s = pose.t_s

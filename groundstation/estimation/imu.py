@@ -5,12 +5,13 @@ latency differs from the radio's), and the filter only moves forward in time. So
 samples back until a pose newer than them has arrived, and then fuses them first, oldest first:
 
     on each HIGHRES_IMU:  queue.push(ImuSample(t_s, (xacc, yacc, zacc)))   # t_s on our clock
-    before a pose at t (and before dead-reckoning to now = t):
-        for sample in queue.due(t − ε, estimator.t_s):
+    before a pose at t (dead-reckoning to now = t: the same without the pose's own steps):
+        samples = merged(queue.due(t, estimator.t_s), loop.IMU_MERGE_S)   # back-to-back pairs as one
+        for sample in those before t − ε:
             estimator.predict(sample.t_s, *commands averaged over [estimator.t_s, sample.t_s])
             estimator.update_imu(sample)
         estimator.predict(t, …)
-        for sample in queue.due(t, …): estimator.update_imu(the sample, taken as at t)
+        for sample in the rest: estimator.update_imu(the sample, taken as at t)
         estimator.update(pose)
 
 (ε = loop.IMU_AT_POSE_S: a sample that close before the pose costs no predict of its own.)

@@ -182,3 +182,33 @@ def test_fusion_retuned_to_the_same_noise_is_faster(cfg, responses):
     assert fused.lag_s < 0.85 * plain.lag_s
     assert fused.t50_s < 0.8 * plain.t50_s and fused.t90_s < plain.t90_s
     assert fused.at_100ms > plain.at_100ms + 0.1
+
+
+@pytest.mark.parametrize("mocap_hz, offsets_s, predicts_per_pose", [
+    (100.0, (-0.0075, -0.0025), 1),  # both samples since the last pose: one mean, fused at the pose
+    (50.0, (-0.0120, -0.0070), 1),  # a pair astride pose − IMU_AT_POSE_S: merged first, one mean at the pose
+    (50.0, (-0.0175, -0.0125, -0.0075, -0.0025), 2),  # two pairs: the older one has its own predict
+])
+def test_each_pose_costs_one_predict_per_merged_group_of_imu_samples(mocap_hz, offsets_s, predicts_per_pose):
+    """HIGHRES_IMU at 200 Hz between the poses: the ControlLoop merges back-to-back samples before
+    it decides which are fused at the pose's own predict, so a pair costs one UKF predict at most."""
+    from groundstation.loop import ControlLoop
+    from groundstation.types import LandedState, Pose, VehicleStatus
+
+    loop = ControlLoop(config.load())
+    vehicle = VehicleStatus(connected=True, landed_state=LandedState.ON_GROUND)
+    calls = []
+    predict = loop.estimator.predict
+    loop.estimator.predict = lambda t_s, *a: (calls.append(t_s), predict(t_s, *a))[1]
+    period = 1.0 / mocap_hz
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    for k in range(1, 21):
+        t = 1.0 + k * period
+        for off in offsets_s:
+            loop.on_imu(ImuSample(t + off, np.array([0.0, 0.0, -frames.GRAVITY_M_S2])))
+        calls.clear()
+        loop.step(Pose(t, np.zeros(3), level, "quad1", t), t + 0.001, vehicle)
+        if k > 1:  # the first pose initializes the filter
+            assert len(calls) == predicts_per_pose, (k, calls)
+            assert calls[-1] == pytest.approx(t)
+    assert loop.imu.late == len(offsets_s)  # only the first pose's: before the filter was initialized
