@@ -32,6 +32,8 @@ def test_user_file_overrides_only_what_it_names(tmp_path):
     ("[admittance]\nmass_kg = [0.5, 0.5]\n", ["[admittance] mass_kg", "3 numbers"]),
     ("[controller]\nfeedforward = 1\n", ["[controller] feedforward", "true or false"]),
     ("[controller]\nthrust_min = 0.95\n", ["thrust_min"]),
+    ("[controller]\njerk_feedforward = 'maybe'\n", ["[controller] jerk_feedforward", "auto, on, off"]),
+    ("[controller]\njerk_feedforward_filter_s = 0.0\n", ["[controller] jerk_feedforward_filter_s", "must be > 0"]),
     ("[switching\n", ["not valid TOML"]),
 ])
 def test_bad_config_is_one_line_naming_the_key(tmp_path, text, words):
