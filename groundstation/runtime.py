@@ -34,6 +34,10 @@ HIGHRES_IMU_ID = 105
 # without accelerometer fusion HIGHRES_IMU only goes to the log too: trimmed with the others (PX4's
 # onboard link streams it at 50 Hz, over half of all a vehicle sends, each frame ~60 µs to decode)
 TRIMMED_UNFUSED = ((HIGHRES_IMU_ID, "HIGHRES_IMU"),)
+# with the poses on the vehicle link too (`--mocap vehicle`), the IMU is asked for no faster than this: with
+# it at 200 Hz beside them the pose stream had 0.3 s gaps, a mocap loss (PX4 SIH once, sim_bridge once under
+# load, the day the rate went to 200); not seen at 100 Hz
+SHARED_LINK_IMU_HZ = 100.0
 
 
 class FlightError(RuntimeError):
@@ -101,7 +105,7 @@ class Runtime:
             self._spawn(self._trim_telemetry(self.cfg.link.telemetry_hz,
                                              TRIMMED_STREAMS + (() if self.cfg.estimator.imu_fusion else TRIMMED_UNFUSED)))
         if self.cfg.estimator.imu_fusion:
-            self._spawn(self._stream_imu(self.cfg.link.imu_hz))
+            self._spawn(self._stream_imu(self._imu_rate_hz()))
         # what exists by now (modules, config, tables) lives as long as the process: out of the
         # collector's generations, so an occasional full collection in the middle of a tick costs
         # microseconds instead of ~20 ms (measured with the daemon's imports), and gen-1 ones ~0.5 ms less
@@ -309,6 +313,15 @@ class Runtime:
         refused = [name for _, name in streams if name not in names]
         self._event(f"telemetry {', '.join(names) or 'none'} at {rate_hz:g} Hz"
                     + (f" ({', '.join(refused)} refused by the vehicle)" if refused else ""))
+
+    def _imu_rate_hz(self) -> float:
+        """`[link] imu_hz`, but at most SHARED_LINK_IMU_HZ when the poses are the vehicle's own telemetry
+        on the same link (`--mocap vehicle`): there a pose stream with gaps is a mocap loss."""
+        rate = self.cfg.link.imu_hz
+        if hasattr(self.mocap, "bind_link") and rate > SHARED_LINK_IMU_HZ:
+            self._event(f"HIGHRES_IMU asked for at {SHARED_LINK_IMU_HZ:g} Hz, not {rate:g}: the poses share the vehicle link")
+            return SHARED_LINK_IMU_HZ
+        return rate
 
     async def _stream_imu(self, rate_hz: float) -> None:
         """The vehicle's accelerometer into the estimator ([estimator] imu_fusion): HIGHRES_IMU asked

@@ -29,6 +29,8 @@ def test_demo_flight_on_real_peers(tmp_path, peer):
     print(" ".join(peer), res.stdout[res.stdout.find("take-off"):])
     assert res.returncode == 0, res.stderr[-3000:]
     events = next(tmp_path.glob("demo-*/flight.events.txt")).read_text()
+    if "vehicle" in peer:  # the poses share the vehicle link: the IMU is not asked for faster than 100 Hz
+        assert "accelerometer fusion: HIGHRES_IMU at 100 Hz" in events
     assert_good_push_flight(json.loads(report.read_text()), events)
     assert "MPC_THR_HOVER from the vehicle" in res.stderr
 
