@@ -684,9 +684,13 @@ class ControlLoop:
         """An accelerometer sample (our clock, body FRD m/s²): fused in time order with the poses."""
         self.imu.push(sample)
 
+    def _imu_due(self, t_s: float) -> list[ImuSample]:
+        """The waiting accelerometer samples taken up to t_s, oldest first, back-to-back ones merged."""
+        return merged(self.imu.due(t_s, self._est_t_s), IMU_MERGE_S)
+
     def _fuse_imu_until(self, t_s: float) -> None:
         """Predict to each waiting accelerometer sample taken before t_s and fuse it, oldest first."""
-        self._fuse_imu_samples(merged(self.imu.due(t_s, self._est_t_s), IMU_MERGE_S))
+        self._fuse_imu_samples(self._imu_due(t_s))
 
     def _fuse_imu_samples(self, samples: list[ImuSample]) -> None:
         for sample in samples:
@@ -723,7 +727,7 @@ class ControlLoop:
             self.estimator.initialize(pose, pose.t_s)
         else:
             # merged before they are split by time: a pair astride pose − IMU_AT_POSE_S is one sample
-            samples = merged(self.imu.due(pose.t_s, self._est_t_s), IMU_MERGE_S)
+            samples = self._imu_due(pose.t_s)
             at_pose = [s for s in samples if s.t_s >= pose.t_s - IMU_AT_POSE_S]
             self._fuse_imu_samples(samples[:len(samples) - len(at_pose)])
             u, w = self._history.mean(self._est_t_s, pose.t_s)

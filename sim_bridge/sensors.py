@@ -92,9 +92,10 @@ class Imu:
         level = rotor_speed_rad_s * rotor_speed_rad_s * self._inv_max_speed2
         half = 0.5 * rotor_speed_rad_s * dt_s  # half the angle turned through the interval
         middle = rotor_angle_rad - half
+        once = level * _sinc(half)  # the once-per-revolution tone's share; z's blade pass turns twice as far
         return (
-            amplitude[0] * level * _sinc(half) * math.sin(middle),
-            amplitude[1] * level * _sinc(half) * math.cos(middle),
+            amplitude[0] * once * math.sin(middle),
+            amplitude[1] * once * math.cos(middle),
             amplitude[2] * level * _sinc(2.0 * half) * math.sin(2.0 * middle),
         )
 
