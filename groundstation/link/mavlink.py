@@ -252,7 +252,7 @@ class MavlinkPort:
             return False
         if link.on_frame is not None:
             link.on_frame(bytes(msg.get_msgbuf()))
-        self.conn.post_message(msg)  # pymavlink's sequence-loss count
+        link.count_sequence(msg.get_seq())
         link.accept(msg)
         return True
 
@@ -291,6 +291,8 @@ class MavlinkLink:
         self._imu_clock = RemoteClock()  # until TIMESYNC has answered: the fastest arrival
         self.on_imu = None  # optional callback(ImuSample): HIGHRES_IMU's accelerometer, on our clock
         self._timesync: asyncio.Task | None = None
+        self._last_seq: int | None = None
+        self._frames_seen = self._frames_lost = 0
 
     # ---- lifecycle --------------------------------------------------------------------------
     async def connect(self) -> None:
@@ -367,16 +369,26 @@ class MavlinkLink:
             self.status.counters["bad_imu"] = self.status.counters.get("bad_imu", 0) + 1
             return
         t_vehicle_s = msg.time_usec * 1e-6
-        t_s = self._imu_clock.to_local(t_vehicle_s, time.monotonic())
-        if self.clock.synced:
-            t_s = self.clock.to_local_s(t_vehicle_s)
+        # TIMESYNC's clock once it has answered (it stays synced), the fastest arrivals until then
+        t_s = self.clock.to_local_s(t_vehicle_s)
+        if t_s is None:
+            t_s = self._imu_clock.to_local(t_vehicle_s, time.monotonic())
         self.on_imu(ImuSample(t_s, np.array(accel)))
+
+    def count_sequence(self, seq: int) -> None:
+        """A frame of this vehicle's with sequence number `seq`: the gap since the last one is lost
+        frames, as pymavlink's post_message counts them (which also files every message away for
+        its recv_match, ~30 µs a frame that this link never reads back)."""
+        if self._last_seq is not None:
+            self._frames_lost += (seq - self._last_seq - 1) % 256
+        self._last_seq = seq
+        self._frames_seen += 1
 
     @property
     def packet_loss_percent(self) -> float:
-        """Sequence-number loss of the vehicle's stream, as pymavlink counts it."""
-        total = self._conn.mav_count + self._conn.mav_loss
-        return 100.0 * self._conn.mav_loss / total if total else 0.0
+        """Sequence-number loss of this vehicle's stream (count_sequence)."""
+        total = self._frames_seen + self._frames_lost
+        return 100.0 * self._frames_lost / total if total else 0.0
 
     # ---- sending ----------------------------------------------------------------------------
     def _boot_ms(self) -> int:

@@ -1,4 +1,4 @@
-"""ForceEstimator's lean pieces, each against the generic code StockUKF runs."""
+"""ForceEstimator's compiled pieces (estimation.kernel), each against the generic code StockUKF runs."""
 
 import dataclasses
 
@@ -8,8 +8,8 @@ from filterpy.kalman import MerweScaledSigmaPoints
 from scipy.linalg import expm
 
 from groundstation import frames
-from groundstation.estimation import ForceEstimator, StockUKF, accel, model
-from groundstation.estimation.estimator import N_POINTS
+from groundstation.estimation import ForceEstimator, ImuSample, StockUKF, accel, kernel, model
+from groundstation.estimation.kernel import N_POINTS
 from groundstation.estimation.layout import ATT, FORCE, MEASURED, N_STATE, POS, RATES, TORQUE, VEL
 from groundstation.estimation.model import drag_factors
 from groundstation.types import Pose
@@ -76,7 +76,7 @@ def test_closed_form_update_equals_the_unscented_update(cfg, seed):
     P = _random_covariance(rng, _prior_sigmas(rng, cfg.estimator))
     x = _random_state(rng)
     z = x[MEASURED] + rng.normal(0.0, 3.0, 6) * np.sqrt(np.diag(P)[MEASURED])
-    x_a, P_a, nu_a, nis_a = fast._update_moments(x.copy(), P.copy(), z.tolist())
+    x_a, P_a, nu_a, nis_a = fast._update_moments(x.copy(), P.copy(), z.copy())
     x_b, P_b, nu_b, nis_b = stock._update_moments(x.copy(), P.copy(), z.copy())
     _assert_moments_equal(x_a, P_a, x_b, P_b)
     np.testing.assert_allclose(nu_a, nu_b, rtol=RTOL, atol=1e-15)
@@ -110,7 +110,7 @@ def test_batched_accelerometer_update_equals_filterpys(cfg, seed):
 
 @pytest.mark.parametrize("seed,scale", [(0, 1.0), (1, 30.0), (2, 0.0)])
 def test_batched_accelerometer_is_measure(cfg, seed, scale):
-    """BatchedAccel against accel.measure point by point: δθ from zero (exactly, on some points)
+    """kernel.accel_points against accel.measure point by point: δθ from zero (exactly, on some points)
     to ~1.5 rad, any q_ref, drag on every axis."""
     rng = np.random.default_rng(seed)
     params = _params(cfg, "drag+T2")
@@ -118,7 +118,7 @@ def test_batched_accelerometer_is_measure(cfg, seed, scale):
     points[ATT, 1:5] = 0.0
     q_ref = frames.quat_from_euler(*rng.uniform(-np.pi, np.pi, 3))
     thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
-    got = accel.BatchedAccel(params, N_POINTS).measure(points, q_ref, thrust)
+    got = kernel.accel_points(np.ascontiguousarray(points.T), q_ref, thrust, kernel.pack_params(params)).T
     want = np.array([accel.measure(p, q_ref, thrust, params) for p in points.T]).T
     assert np.all(np.abs(got - want) <= 1e-12 * (np.abs(want) + 1.0))
 
@@ -126,7 +126,7 @@ def test_batched_accelerometer_is_measure(cfg, seed, scale):
 def test_update_of_an_indefinite_innovation_covariance_is_refused(cfg):
     fast, _ = _pair(cfg)
     with pytest.raises(np.linalg.LinAlgError):
-        fast._update_moments(np.zeros(N_STATE), -np.eye(N_STATE), [0.0] * 6)
+        fast._update_moments(np.zeros(N_STATE), -np.eye(N_STATE), np.zeros(6))
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -137,7 +137,8 @@ def test_sigma_points_are_filterpys(cfg, seed):
     x = _random_state(rng)
     e = cfg.estimator
     expected = MerweScaledSigmaPoints(N_STATE, e.sigma_alpha, e.sigma_beta, e.sigma_kappa).sigma_points(x, P)
-    got = fast._draw_sigma_points(x, P)[0].T
+    got, ok = kernel.sigma_points(x, P, fast._sigma_scale)
+    assert ok
     spread = np.sqrt(np.diag(P)) * 10.0  # the points are x ± up to √(n + λ) σ
     assert np.all(np.abs(got - expected) <= 1e-12 * (np.abs(x) + spread))
 
@@ -153,7 +154,7 @@ def _params(cfg, vehicle_model: str) -> model.ModelParams:
 @pytest.mark.parametrize("seed,scale,dt_s", [(0, 1.0, 0.01), (1, 1.0, 0.004), (2, 10.0, 0.1),
                                              (3, 30.0, 0.1), (4, 0.0, 0.01), (5, 1.0, 1e-4)])
 def test_batched_model_is_propagate(cfg, seed, scale, dt_s, vehicle_model):
-    """SigmaPropagator against model.propagate point by point, from zero to large turns
+    """kernel.propagate_points against model.propagate point by point, from zero to large turns
     (scale 30: δθ ~ 1.5 rad and rates ~ 60 rad/s), some points with exactly zero rotation."""
     rng = np.random.default_rng(seed)
     params = _params(cfg, vehicle_model)
@@ -166,9 +167,9 @@ def test_batched_model_is_propagate(cfg, seed, scale, dt_s, vehicle_model):
     rates_cmd = np.zeros(3) if scale == 0.0 else rng.normal(0.0, 2.0, 3) * scale
     thrust = frames.GRAVITY_M_S2 + rng.normal(0.0, 2.0)
     q_ref = frames.quat_from_euler(*rng.uniform(-np.pi, np.pi, 3))
-    prop = model.SigmaPropagator(params, N_POINTS)
-    prop.sigmas[:] = points
-    got, q_ref_next = prop.propagate(dt_s, thrust, rates_cmd, q_ref)
+    got, q_ref_next = kernel.propagate_points(np.ascontiguousarray(points.T), q_ref, dt_s, thrust, rates_cmd,
+                                              kernel.pack_params(params))
+    got = got.T
     expected_q = model.reference_after(x, q_ref, dt_s, rates_cmd, params)
     expected = model.propagate(points.T, dt_s, thrust, rates_cmd, q_ref, expected_q, params).T
     np.testing.assert_allclose(q_ref_next, expected_q, rtol=0.0, atol=1e-14)
@@ -179,12 +180,11 @@ def test_batched_model_is_propagate(cfg, seed, scale, dt_s, vehicle_model):
 def test_look_ahead_is_propagate_of_the_mean(cfg, vehicle_model):
     rng = np.random.default_rng(7)
     params = _params(cfg, vehicle_model)
-    mean_model = model.MeanModel(params)
     for _ in range(20):
         x = _random_state(rng)
         q_ref = frames.quat_from_euler(*rng.uniform(-np.pi, np.pi, 3))
         rates_cmd, dt_s, thrust = rng.normal(0.0, 2.0, 3), rng.uniform(1e-3, 0.05), rng.uniform(5.0, 15.0)
-        got_x, got_q = mean_model.look_ahead(x, q_ref, dt_s, thrust, rates_cmd)
+        got_x, got_q = kernel.look_ahead(x, q_ref, dt_s, thrust, rates_cmd, kernel.pack_params(params))
         q_next = model.reference_after(x, q_ref, dt_s, rates_cmd, params)
         want_x = model.propagate(x[None], dt_s, thrust, rates_cmd, q_ref, q_next, params)[0]
         want_q = frames.quat_normalize(frames.quat_mul(q_next, frames.quat_exp(want_x[ATT])))
@@ -246,24 +246,12 @@ def test_process_noise_terms_give_process_noise(cfg, dt_s):
                                model.process_noise(dt_s, cfg.estimator), rtol=1e-14, atol=0.0)
 
 
-def test_dt_cache_builds_once_per_dt_and_forgets_the_oldest():
-    built = []
-    cache = model.DtCache(lambda dt: built.append(dt) or [dt], size=3)
-    first = cache(0.01)
-    assert cache(0.01) is first and built == [0.01]
-    assert cache(0.01 + 1e-19) is first  # the same float
-    for dt in (0.02, 0.03, 0.04):  # a fourth distinct dt evicts 0.01
-        cache(dt)
-    cache(0.01)
-    assert built == [0.01, 0.02, 0.03, 0.04, 0.01]
-
-
 def test_negative_weights_take_the_general_unscented_transform(cfg):
-    """alpha = 0.5 makes W0 negative: no square-root weights, the plain weighted sum instead (and
-    the accelerometer's update, which does not depend on the centre's weight being ≥ 0)."""
+    """alpha = 0.5 makes W0 negative (filterpy's weights as they come): the flight still equals
+    StockUKF's, with the accelerometer's update too."""
     e = dataclasses.replace(cfg.estimator, sigma_alpha=0.5)
     fast, stock = _pair(cfg, e)
-    assert not fast._sqrt_weights
+    assert fast._wm[0] < 0.0
     rng = np.random.default_rng(3)
     vehicle = Quadrotor.from_config(cfg.vehicle)
     vehicle.q_frd_to_ned = fast.state().q_frd_to_ned
@@ -298,3 +286,21 @@ def test_health_sees_any_non_finite_number(cfg):
     assert fast.state().healthy
     fast._q_ref[1] = np.nan
     assert not fast.state().healthy
+
+
+def test_the_compiled_steps_take_what_callers_pass_and_never_compile_again(cfg):
+    """Integers, lists, read-only arrays at the estimator's API reach the kernels as the float64
+    arrays of their one signature each (numba would refuse anything else, not compile anew)."""
+    fast, stock = _pair(cfg)
+    readonly = np.array([0.1, -0.2, -9.6])
+    readonly.flags.writeable = False
+    for f in (fast, stock):
+        f.predict(1, 10, [0, 0, 1])  # ints and a list
+        f.update_imu(ImuSample(1, readonly))
+        f.update(Pose(1, [0, 0, 0], (1, 0, 0, 0)))
+        f.predicted(1.01, 9, (0, 0, 0))
+    _assert_moments_equal(fast._x, fast._P, stock._x, stock._P)
+    for step in (kernel.predict, kernel.update_pose, kernel.update_imu, kernel.look_ahead):
+        assert len(step.signatures) == 1
+    with pytest.raises(TypeError):
+        kernel.update_pose(fast._x.astype(np.float32), fast._P, np.zeros(6), np.eye(6))
