@@ -100,3 +100,15 @@ def test_a_fleet_that_cannot_be_flown_is_a_row_saying_why():
     assert "did not reach hover" in tick_latency.table([row])
     # a fleet that hovered but left hover inside the window does not hold either
     assert not scale.holds({"vehicles": 8, "rate_hz_min": 100.0, "tick_p99_ms": 1.0, "modes": ["failsafe", "position"]})
+
+
+def test_the_machine_floor_answers_every_datagram_and_is_reported_beside_the_daemon():
+    from bench import tick_latency, wakeup_floor
+
+    r = wakeup_floor.measure(200.0, 1.0)
+    assert abs(r["datagrams"] - 200.0 * r["window_s"]) <= 0.1 * 200.0 * r["window_s"]
+    assert 0.0 < r["cpu_ms_per_datagram"] < 5.0  # per datagram, not per window
+    row = {"vehicles": 1, "mocap_rate_hz": 200.0, "rate_hz_mean": 200.0, "ticks": 400, "tick_p50_ms": 0.5,
+           "tick_p99_ms": 0.9, "tick_max_ms": 2.0, "cpu_percent": 20.0, "cpu_ms_per_vehicle_tick": 1.0}
+    header, _, line = tick_latency.table([dict(row, floor_ms_per_tick=0.072)]).splitlines()
+    assert header.endswith("| machine floor ms") and line.split("|")[-1].strip() == "0.072"
