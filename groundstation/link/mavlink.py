@@ -95,6 +95,29 @@ class FrameEncoder:
         return buf
 
 
+_IMU_ID, _IMU_EXTRA = mavlink.MAVLink_highres_imu_message.id, bytes([mavlink.MAVLink_highres_imu_message.crc_extra])
+_IMU_PAYLOAD = mavlink.MAVLink_highres_imu_message.unpacker  # "<Q13fHB": time_usec, xacc, yacc, zacc, …
+
+
+def highres_imu_fields(data: bytes) -> tuple[int, int, int, tuple] | None:
+    """(seq, sysid, compid, HIGHRES_IMU's fields in wire order) when `data` is exactly one unsigned,
+    valid MAVLink 2 HIGHRES_IMU frame, else None (pymavlink then parses the datagram and counts it).
+
+    Half of what a vehicle sends at 200 Hz; pymavlink's parser spends ~8 µs hot (~35 in the daemon)
+    a frame on its generic path, this one ~2: the same checks (length, CRC with the message's
+    crc_extra), the payload's truncated zeros restored. tests/safety/test_fast_encoders.py holds
+    the two together."""
+    n = len(data)
+    if n < 12 or data[0] != mavlink.PROTOCOL_MARKER_V2 or data[2] != 0:  # incompat flags 0: unsigned
+        return None
+    length = data[1]
+    if n != length + 12 or length > _IMU_PAYLOAD.size or data[7] != _IMU_ID or data[8] or data[9]:
+        return None
+    if _CRC.unpack_from(data, n - 2)[0] != mcrf4xx(_IMU_EXTRA, mcrf4xx(memoryview(data)[1:n - 2], 0xFFFF)):
+        return None
+    return data[4], data[5], data[6], _IMU_PAYLOAD.unpack(data[10:n - 2] + bytes(_IMU_PAYLOAD.size - length))
+
+
 SETPOINT_ENCODER = FrameEncoder(mavlink.MAVLink_set_attitude_target_message)
 ODOMETRY_ENCODER = FrameEncoder(mavlink.MAVLink_odometry_message)
 # pymavlink picks MAVLink 1 or 2 once, at import (MAVLINK20 above): the encoders only know 2
@@ -200,6 +223,9 @@ class MavlinkPort:
             self._on_datagram(data, addr)
 
     def _on_datagram(self, data: bytes, addr) -> None:
+        if self.signing is None and self._fast_imu(data):
+            self._accepted_from(addr)
+            return
         counters, mav = self.counters, self.conn.mav
         try:
             msgs = mav.parse_buffer(data) or []
@@ -218,9 +244,34 @@ class MavlinkPort:
             counters["bad_data"] += 1
         if not accepted:
             counters["rejected_datagrams"] += 1
-        elif self.conn.udp_server and addr not in self.conn.clients:
+        else:
+            self._accepted_from(addr)
+
+    def _accepted_from(self, addr) -> None:
+        if self.conn.udp_server and addr not in self.conn.clients:
             self.conn.clients.add(addr)  # where our own frames go (pymavlink adds any sender)
             self.conn.clients_last_alive[addr] = time.time()
+
+    def _fast_imu(self, data: bytes) -> bool:
+        """A datagram that is one HIGHRES_IMU frame of one of our vehicles, handled as _handle would
+        without pymavlink's parser (highres_imu_fields) and without a message object (on_message's
+        observers do not see it); False: not one, and the general path takes it."""
+        fields = highres_imu_fields(data)
+        if fields is None:
+            return False
+        seq, sysid, compid, values = fields
+        link = self.links.get((sysid, compid))
+        if link is None:
+            return False
+        self.counters["rx"] += 1
+        for other in self.links.values():
+            if other is not link:
+                other.status.counters["foreign"] += 1
+        if link.on_frame is not None:
+            link.on_frame(data)
+        link.count_sequence(seq)
+        link.accept_highres_imu(values[0], values[1:4])
+        return True
 
     def _read_stream(self) -> None:
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
@@ -274,7 +325,7 @@ class MavlinkLink:
             "rx": 0, "bad_data": 0, "foreign": 0, "heartbeats": 0, "setpoints_sent": 0,
             "rejected_setpoints": 0, "odometry_sent": 0, "acks": 0, "unknown": 0, "rejected_datagrams": 0,
         })
-        self.on_message = None  # optional callback(msg) for observers (flight log, TUI)
+        self.on_message = None  # optional callback(msg) for observers: every message but HIGHRES_IMU (on_imu)
         self.on_frame = None  # optional callback(bytes): every frame sent or accepted (the .tlog)
         self.target = (cfg.vehicle.sysid, cfg.vehicle.compid)
         self._port = port or MavlinkPort(cfg, self.url)
@@ -340,7 +391,7 @@ class MavlinkLink:
             if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 fut.set_result(msg.result)
         elif kind == "HIGHRES_IMU" and self.on_imu is not None:
-            self._on_highres_imu(msg)
+            self._on_imu(msg.time_usec, (msg.xacc, msg.yacc, msg.zacc))
         elif kind == "TIMESYNC":
             now_ns = time.monotonic_ns()
             if msg.tc1 == 0:  # the vehicle's request: our clock, the one ODOMETRY's time_usec is on
@@ -363,12 +414,17 @@ class MavlinkLink:
         st.counters["heartbeats"] += 1
         self._heartbeat_seen.set()
 
-    def _on_highres_imu(self, msg) -> None:
-        accel = (msg.xacc, msg.yacc, msg.zacc)
+    def accept_highres_imu(self, time_usec: int, accel_frd_m_s2: tuple[float, float, float]) -> None:
+        """accept() of a HIGHRES_IMU frame, from its fields (the port's fast path)."""
+        self.status.last_rx_t_s = time.monotonic()
+        if self.on_imu is not None:
+            self._on_imu(time_usec, accel_frd_m_s2)
+
+    def _on_imu(self, time_usec: int, accel: tuple[float, float, float]) -> None:
         if not all(math.isfinite(a) for a in accel):
             self.status.counters["bad_imu"] = self.status.counters.get("bad_imu", 0) + 1
             return
-        t_vehicle_s = msg.time_usec * 1e-6
+        t_vehicle_s = time_usec * 1e-6
         # TIMESYNC's clock once it has answered (it stays synced), the fastest arrivals until then
         t_s = self.clock.to_local_s(t_vehicle_s)
         if t_s is None:
