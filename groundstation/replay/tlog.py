@@ -192,9 +192,9 @@ class _Builder:
             accel = (msg.xacc, msg.yacc, msg.zacc)
             if all(math.isfinite(a) for a in accel):
                 t_vehicle_s = msg.time_usec * 1e-6
-                t_s = self.imu_clock.to_local(t_vehicle_s, f.t_s)
-                if self.clock.synced:
-                    t_s = self.clock.to_local_s(t_vehicle_s)
+                t_s = self.clock.to_local_s(t_vehicle_s)
+                if t_s is None:  # not yet synced: the fastest arrivals, as the link does
+                    t_s = self.imu_clock.to_local(t_vehicle_s, f.t_s)
                 self.records.append(Imu(f.index, ImuSample(t_s, np.array(accel))))
 
     def _tick(self, f: _Frame, pose_frame: _Frame | None, setpoint) -> None:

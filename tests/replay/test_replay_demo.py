@@ -94,9 +94,11 @@ def test_the_tlog_alone_replays_the_same_switches_not_bit_exact(demo, capsys):
     assert np.max(np.abs(np.array(spans[0]) - np.array(spans[1]))) <= 0.05  # a tick or so
     agreement = figures.airborne_agreement(from_tlog, from_inputs)
     rms, worst = _numbers(agreement)
-    # float32 poses and commands, the ticks' times from when their setpoints were logged (1-3 ms late):
-    # measured ~0.005-0.01 N RMS, ~0.1 N at worst
-    assert rms < 0.03 and worst < 0.3, agreement
+    # float32 poses and commands, the ticks' times from when their setpoints were logged (1-3 ms late),
+    # the accelerometer's times from the .tlog's TIMESYNC (0.07-0.13 ms off the flight's): measured
+    # 0.0009-0.032 N RMS and 0.003-0.12 N at worst over nine flights (the code before this round's
+    # included: 0.021-0.026 N RMS), the mode one tick apart on 21-30 ticks of ~1480
+    assert rms < 0.05 and worst < 0.3, agreement
     out, err = _replay(capsys, demo / "flight.tlog", "--json", *[a for s in sets for a in ("--set", s)])
     r = json.loads(out)
     assert r["replayed"]["switches"] == r["recorded"]["switches"] == 4  # recorded: the flight CSV beside it
