@@ -58,28 +58,37 @@ def profile(n: int, rate_hz: float, window_s: float, top: int = 25) -> dict:
     try:
         sims = start_sims(n, mav_port, mav_port + n, rate_hz, out)
         daemon = _start_profiled_daemon(n, mav_port, mav_port + n, out, stats_path)
-        try:
-            wait_hovering(daemon, n, out)
-        except FleetFailed as exc:
-            return {"failed": str(exc)}
-        daemon.send_signal(START)
-        t0 = time.monotonic()
-        while time.monotonic() < t0 + window_s:
-            readline(daemon, 0.5)
-        t1 = time.monotonic()
-        daemon.send_signal(STOP)
-        deadline = time.monotonic() + 30.0
-        while not stats_path.exists() and time.monotonic() < deadline:
-            readline(daemon, 0.2)
-        daemon.send_signal(signal.SIGUSR2)
-        time.sleep(0.5)
-        daemon.send_signal(signal.SIGINT)
-        daemon.communicate(timeout=30)
-        ticks = _figures(out, n, rate_hz, t0, t1, 0.0, 0.0, len(sims))["ticks"]
-        return _summary(pstats.Stats(str(stats_path)), ticks, n, rate_hz, t1 - t0, top)
+        window = measured_window(daemon, n, rate_hz, window_s, out, stats_path, len(sims))
+        if "failed" in window:
+            return window
+        return _summary(pstats.Stats(str(stats_path)), window["ticks"], n, rate_hz, window["window_s"], top)
     finally:
         stop([daemon] if daemon else [], sims)
         shutil.rmtree(out, ignore_errors=True)
+
+
+def measured_window(daemon, n: int, rate_hz: float, window_s: float, out: Path, result_path: Path,
+                    sim_processes: int) -> dict:
+    """Once every vehicle hovers, START, window_s of flight, STOP; then until the daemon has written
+    result_path, and the motors stopped: {ticks, window_s}, or {failed} (FleetFailed's reason)."""
+    try:
+        wait_hovering(daemon, n, out)
+    except FleetFailed as exc:
+        return {"failed": str(exc)}
+    daemon.send_signal(START)
+    t0 = time.monotonic()
+    while time.monotonic() < t0 + window_s:
+        readline(daemon, 0.5)
+    t1 = time.monotonic()
+    daemon.send_signal(STOP)
+    deadline = time.monotonic() + 30.0
+    while not result_path.exists() and time.monotonic() < deadline:
+        readline(daemon, 0.2)
+    daemon.send_signal(signal.SIGUSR2)
+    time.sleep(0.5)
+    daemon.send_signal(signal.SIGINT)
+    daemon.communicate(timeout=30)
+    return {"ticks": _figures(out, n, rate_hz, t0, t1, 0.0, 0.0, sim_processes)["ticks"], "window_s": t1 - t0}
 
 
 def _start_profiled_daemon(n: int, mav_port: int, mocap_port: int, out: Path, stats_path: Path):
@@ -145,14 +154,20 @@ def _daemon(stats_path: str, argv: list[str]) -> int:
     return cli.main(argv)
 
 
+def flight_parser(prog: str, description: str, window_s: float) -> argparse.ArgumentParser:
+    """--vehicles, --rate and --window: the measured flight of this module and bench.tick_parts."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("--vehicles", type=int, default=1, metavar="N")
+    parser.add_argument("--rate", type=float, default=200.0, metavar="HZ")
+    parser.add_argument("--window", type=float, default=window_s, metavar="S")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--daemon"]:
         return _daemon(argv[1], argv[2:])
-    parser = argparse.ArgumentParser(prog="python -m bench.profile_tick", description=__doc__)
-    parser.add_argument("--vehicles", type=int, default=1, metavar="N")
-    parser.add_argument("--rate", type=float, default=200.0, metavar="HZ")
-    parser.add_argument("--window", type=float, default=10.0, metavar="S")
+    parser = flight_parser("python -m bench.profile_tick", __doc__, 10.0)
     parser.add_argument("--top", type=int, default=25, metavar="K")
     args = parser.parse_args(argv)
     print(table(profile(args.vehicles, args.rate, args.window, args.top)))

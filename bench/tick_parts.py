@@ -12,19 +12,19 @@ Run: python -m bench.tick_parts [--vehicles N] [--rate HZ] [--window S]
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
 import os
 import shutil
 import signal
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from bench.fleet_flight import FleetFailed, _figures, readline, start_sims, stop, wait_hovering
-from bench.profile_tick import START, STOP
+from bench.fleet_flight import start_sims, stop
+from bench.profile_tick import START, STOP, flight_parser, measured_window
 from groundstation.tui.simproc import free_udp_ports
 
 # (module, class, method, label), a label's indentation its nesting in a tick
@@ -57,34 +57,18 @@ def measure(n: int, rate_hz: float, window_s: float) -> dict:
     sims, daemon = [], None
     try:
         sims = start_sims(n, mav_port, mav_port + n, rate_hz, out)
-        import subprocess
-
         daemon = subprocess.Popen(
             [sys.executable, "-m", "bench.tick_parts", "--daemon", str(result_path), "daemon", "--vehicles", str(n),
              "--workers", "1", "--json", "--mocap", f"sim:127.0.0.1:{mav_port + n}",
              "--set", f"link.url=udpin:127.0.0.1:{mav_port}", "--set", f"log.dir={out}"],
             stdout=subprocess.PIPE, stderr=open(out / "daemon.err", "w"), text=True)
-        try:
-            wait_hovering(daemon, n, out)
-        except FleetFailed as exc:
-            return {"failed": str(exc)}
-        daemon.send_signal(START)
-        t0 = time.monotonic()
-        while time.monotonic() < t0 + window_s:
-            readline(daemon, 0.5)
-        t1 = time.monotonic()
-        daemon.send_signal(STOP)
-        deadline = time.monotonic() + 30.0
-        while not result_path.exists() and time.monotonic() < deadline:
-            readline(daemon, 0.2)
-        daemon.send_signal(signal.SIGUSR2)
-        time.sleep(0.5)
-        daemon.send_signal(signal.SIGINT)
-        daemon.communicate(timeout=30)
-        ticks = _figures(out, n, rate_hz, t0, t1, 0.0, 0.0, len(sims))["ticks"]
+        window = measured_window(daemon, n, rate_hz, window_s, out, result_path, len(sims))
+        if "failed" in window:
+            return window
+        ticks = window["ticks"]
         parts = json.loads(result_path.read_text())
         per_tick = 1e-3 / max(ticks, 1)
-        return {"vehicles": n, "rate_hz": rate_hz, "window_s": round(t1 - t0, 2), "ticks": ticks,
+        return {"vehicles": n, "rate_hz": rate_hz, "window_s": round(window["window_s"], 2), "ticks": ticks,
                 "cpu_us_per_tick": round(parts.pop("__process__")[0] * per_tick, 1),
                 "parts": {label: {"us_per_tick": round(ns * per_tick, 1), "calls_per_tick": round(calls / max(ticks, 1), 2)}
                           for label, (ns, calls) in parts.items()}}
@@ -149,11 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--daemon"]:
         return _daemon(argv[1], argv[2:])
-    parser = argparse.ArgumentParser(prog="python -m bench.tick_parts", description=__doc__)
-    parser.add_argument("--vehicles", type=int, default=1, metavar="N")
-    parser.add_argument("--rate", type=float, default=200.0, metavar="HZ")
-    parser.add_argument("--window", type=float, default=8.0, metavar="S")
-    args = parser.parse_args(argv)
+    args = flight_parser("python -m bench.tick_parts", __doc__, 8.0).parse_args(argv)
     print(table(measure(args.vehicles, args.rate, args.window)))
     return 0
 
