@@ -70,7 +70,8 @@ def measure(n: int, rate_hz: float, window_s: float) -> dict:
         per_tick = 1e-3 / max(ticks, 1)
         return {"vehicles": n, "rate_hz": rate_hz, "window_s": round(window["window_s"], 2), "ticks": ticks,
                 "cpu_us_per_tick": round(parts.pop("__process__")[0] * per_tick, 1),
-                "parts": {label: {"us_per_tick": round(ns * per_tick, 1), "calls_per_tick": round(calls / max(ticks, 1), 2)}
+                "parts": {label: {"us_per_tick": round(ns * per_tick, 1),
+                                  "calls_per_tick": round(calls / max(ticks, 1), 2)}
                           for label, (ns, calls) in parts.items()}}
     finally:
         stop([daemon] if daemon else [], sims)

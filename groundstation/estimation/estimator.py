@@ -49,8 +49,8 @@ class ForceEstimator(ErrorStateUKF):
     def _imu_update_moments(self, x, P, z, thrust_m_s2):
         if self._failed:
             raise np.linalg.LinAlgError("the filter failed")
-        return self._checked(kernel.update_imu(x, P, self._q_ref, np.array(z, float), float(thrust_m_s2), self._packed, self._R_imu,
-                                               self._wm, self._wc, self._sigma_scale))
+        return self._checked(kernel.update_imu(x, P, self._q_ref, np.array(z, float), float(thrust_m_s2),
+                                               self._packed, self._R_imu, self._wm, self._wc, self._sigma_scale))
 
     @staticmethod
     def _checked(result):

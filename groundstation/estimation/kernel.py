@@ -8,8 +8,9 @@ numpy version was bound by the cost of its ~60 calls a step, not by its arithmet
 Arrays in, arrays out, nothing kept between calls: the filter's state stays in ErrorStateUKF.
 `params` packs ModelParams (`pack_params`): mass kg, inertia FRD kg·m² (3), rate-loop T2 FRD s
 (3), own drag NED N·s/m (3). Frames: position, velocity and force world NED; rates, attitude
-error and torque body FRD; the thrust is mass-normalized (m/s² along −body z). A call returns ok = False where LAPACK's dpotrf would fail (a covariance not
-positive definite), with its other outputs undefined.
+error and torque body FRD; the thrust is mass-normalized (m/s² along −body z). A call returns
+ok = False where LAPACK's dpotrf would fail (a covariance not positive definite), with its other
+outputs undefined.
 
 The public steps carry their signatures (float64 arrays, C-contiguous but for the commanded rates):
 numba compiles them when this module is imported, never inside a control tick, and refuses other
