@@ -27,6 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
+from groundstation import frames
+from groundstation.estimation import model
 from groundstation.frames import GRAVITY_M_S2
 
 N = 18
@@ -40,31 +42,18 @@ def pack_params(params) -> np.ndarray:
                            params.drag_ns_per_m)).astype(float)
 
 
-# ---- quaternions (w, x, y, z), as frames.quat_*_f --------------------------------------------
-@njit(**_JIT)
-def _qmul(aw, ax, ay, az, bw, bx, by, bz):
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+# ---- the float helpers the lean Python code already has, compiled -------------------------------
+_qmul = njit(**_JIT)(frames.quat_mul_f)  # (w, x, y, z) tuples
+_qexp = njit(**_JIT)(frames.quat_exp_f)
+_qnormalize = njit(**_JIT)(frames.quat_normalize_f)
+_lag = njit(**_JIT)(model.lag_factors)
+_drag_step = njit(**_JIT)(model.drag_step)
 
 
 @njit(**_JIT)
-def _qexp(x, y, z):
-    angle = math.sqrt(x * x + y * y + z * z)
-    scale = 0.5 - angle * angle / 48.0 if angle < 1e-8 else math.sin(0.5 * angle) / angle
-    return math.cos(0.5 * angle), x * scale, y * scale, z * scale
-
-
-@njit(**_JIT)
-def _qnormalize(w, x, y, z):
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if w / n < 0.0:
-        n = -n
-    return w / n, x / n, y / n, z / n
-
-
-@njit(**_JIT)
-def _qlog(w, x, y, z):
-    w, x, y, z = _qnormalize(w, x, y, z)
+def _qlog(q):
+    """frames.quat_log_f (which calls quat_normalize_f, a Python function numba cannot follow)."""
+    w, x, y, z = _qnormalize(q)
     w = min(max(w, -1.0), 1.0)
     s = math.sqrt(x * x + y * y + z * z)
     scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
@@ -79,8 +68,7 @@ def _rate_terms(dt, params):
     decay, gain, torque_to_rate = np.empty(3), np.empty(3), np.empty(3)
     for a in range(3):
         t2 = params[4 + a]
-        decay[a] = math.exp(-dt / t2)
-        gain[a] = -math.expm1(-dt / t2) * t2 / dt
+        decay[a], gain[a] = _lag(dt, t2)
         torque_to_rate[a] = t2 / params[1 + a]
     return decay, gain, torque_to_rate
 
@@ -90,16 +78,7 @@ def _drag_terms(dt, params):
     """model.drag_factors: (decay, φ1, φ2) per world axis."""
     decay, phi1, phi2 = np.empty(3), np.empty(3), np.empty(3)
     for a in range(3):
-        x = params[7 + a] / params[0] * dt
-        if x < 1e-3:
-            g1 = 1.0 - x / 2.0 + x * x / 6.0 - x * x * x / 24.0
-            g2 = 0.5 - x / 6.0 + x * x / 24.0 - x * x * x / 120.0
-        else:
-            em = math.expm1(-x)
-            g1, g2 = -em / x, (x + em) / (x * x)
-        decay[a] = math.exp(-x)
-        phi1[a] = g1 * dt
-        phi2[a] = g2 * dt * dt
+        decay[a], phi1[a], phi2[a] = _drag_step(dt, params[7 + a], params[0])
     return decay, phi1, phi2
 
 
@@ -111,8 +90,7 @@ def _reference_after(x, q_ref, dt, cmd, params, rate_terms):
     for a in range(3):
         steady = cmd[a] + torque_to_rate[a] * x[15 + a]
         v[a] = (steady + (x[6 + a] - steady) * gain[a]) * dt
-    ew, ex, ey, ez = _qexp(v[0], v[1], v[2])
-    return _qnormalize(*_qmul(q_ref[0], q_ref[1], q_ref[2], q_ref[3], ew, ex, ey, ez))
+    return _qnormalize(_qmul((q_ref[0], q_ref[1], q_ref[2], q_ref[3]), _qexp(v[0], v[1], v[2])))
 
 
 @njit(**_JIT)
@@ -126,11 +104,10 @@ def _propagate_point(x, out, q_ref, q_next_ref, dt, thrust, cmd, params, rate_te
         offset = x[6 + a] - steady
         out[6 + a] = steady + offset * decay[a]
         out[9 + a] = (steady + offset * gain[a]) * half  # ω̄ dt/2 until δθ' is written (no allocation)
-    hw, hx, hy, hz = _qexp(out[9], out[10], out[11])
-    ew, ex, ey, ez = _qexp(x[9], x[10], x[11])
-    aw, ax, ay, az = _qmul(q_ref[0], q_ref[1], q_ref[2], q_ref[3], ew, ex, ey, ez)
-    mw, mx, my, mz = _qmul(aw, ax, ay, az, hw, hx, hy, hz)
-    nw, nx, ny, nz = _qmul(mw, mx, my, mz, hw, hx, hy, hz)
+    half_turn = _qexp(out[9], out[10], out[11])
+    q_mid = _qmul(_qmul((q_ref[0], q_ref[1], q_ref[2], q_ref[3]), _qexp(x[9], x[10], x[11])), half_turn)
+    q_new = _qmul(q_mid, half_turn)
+    mw, mx, my, mz = q_mid
     body_z = (2 * (mx * mz + mw * my), 2 * (my * mz - mw * mx), 1 - 2 * (mx * mx + my * my))
     mass = params[0]
     for a in range(3):
@@ -138,7 +115,7 @@ def _propagate_point(x, out, q_ref, q_next_ref, dt, thrust, cmd, params, rate_te
         out[a] = x[a] + x[3 + a] * phi1[a] + phi2[a] * accel
         out[3 + a] = x[3 + a] * v_decay[a] + phi1[a] * accel
     rw, rx, ry, rz = q_next_ref
-    out[9], out[10], out[11] = _qlog(*_qmul(rw, -rx, -ry, -rz, nw, nx, ny, nz))
+    out[9], out[10], out[11] = _qlog(_qmul((rw, -rx, -ry, -rz), q_new))
     for i in range(12, 18):
         out[i] = x[i]
 
@@ -268,8 +245,8 @@ def look_ahead(x, q_ref, dt, thrust, cmd, params):
     _propagate_point(x, out, q_ref, q_next, dt, thrust, cmd, params, rate_terms, _drag_terms(dt, params))
     if out[9] == 0.0 and out[10] == 0.0 and out[11] == 0.0:
         return out, q_next
-    ew, ex, ey, ez = _qexp(out[9], out[10], out[11])
-    return out, np.array(_qnormalize(*_qmul(q_next[0], q_next[1], q_next[2], q_next[3], ew, ex, ey, ez)))
+    q = _qmul((q_next[0], q_next[1], q_next[2], q_next[3]), _qexp(out[9], out[10], out[11]))
+    return out, np.array(_qnormalize(q))
 
 
 @njit("(f8[::1], f8[:, ::1], f8[::1], f8[:, ::1])", **_JIT)
@@ -299,8 +276,7 @@ def accel_points(chi, q_ref, thrust, params):
     h = np.empty((chi.shape[0], 3))
     mass = params[0]
     for p in range(chi.shape[0]):
-        ew, ex, ey, ez = _qexp(chi[p, 9], chi[p, 10], chi[p, 11])
-        w, qx, qy, qz = _qmul(q_ref[0], q_ref[1], q_ref[2], q_ref[3], ew, ex, ey, ez)
+        w, qx, qy, qz = _qmul((q_ref[0], q_ref[1], q_ref[2], q_ref[3]), _qexp(chi[p, 9], chi[p, 10], chi[p, 11]))
         a0 = (chi[p, 12] - params[7] * chi[p, 3]) / mass
         a1 = (chi[p, 13] - params[8] * chi[p, 4]) / mass
         a2 = (chi[p, 14] - params[9] * chi[p, 5]) / mass

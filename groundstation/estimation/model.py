@@ -54,7 +54,8 @@ def _triple(values, name: str, positive: bool) -> np.ndarray:
 
 
 def lag_factors(dt_s: float, tau_s: float) -> tuple[float, float]:
-    """(e^(−dt/τ), (1 − e^(−dt/τ))·τ/dt): a first-order lag's decay over dt and its interval-mean gain."""
+    """(e^(−dt/τ), (1 − e^(−dt/τ))·τ/dt): a first-order lag's decay over dt and its interval-mean gain
+    (plain floats and math: estimation.kernel compiles it)."""
     # scalars: math is ~20x cheaper than numpy here; expm1 keeps the mean gain exact near dt → 0
     return math.exp(-dt_s / tau_s), -math.expm1(-dt_s / tau_s) * tau_s / dt_s
 
@@ -70,19 +71,20 @@ def drag_factors(dt_s: float, drag_ns_per_m, mass_kg: float) -> tuple[tuple, tup
     v' = decay·v + φ1·a and p' = p + φ1·v + φ2·a, with decay = e^(−k dt), φ1 = (1 − decay)/k and
     φ2 = (dt − φ1)/k, k = D/m. Returns ((decay), (φ1), (φ2)), 3 floats each; D = 0 gives exactly
     (1, dt, dt²/2), today's constant-acceleration step."""
-    decay, phi1, phi2 = [], [], []
-    for drag in drag_ns_per_m.tolist():
-        x = drag / mass_kg * dt_s
-        if x < 1e-3:  # the series: (x + expm1(−x))/x² loses 2ε/x to cancellation (exact at x = 0)
-            g1 = 1.0 - x / 2.0 + x * x / 6.0 - x * x * x / 24.0
-            g2 = 0.5 - x / 6.0 + x * x / 24.0 - x * x * x / 120.0
-        else:
-            em = math.expm1(-x)
-            g1, g2 = -em / x, (x + em) / (x * x)
-        decay.append(math.exp(-x))
-        phi1.append(g1 * dt_s)
-        phi2.append(g2 * dt_s * dt_s)
-    return tuple(decay), tuple(phi1), tuple(phi2)
+    decay, phi1, phi2 = zip(*(drag_step(dt_s, drag, mass_kg) for drag in drag_ns_per_m.tolist()))
+    return decay, phi1, phi2
+
+
+def drag_step(dt_s: float, drag_ns_per_m: float, mass_kg: float) -> tuple[float, float, float]:
+    """drag_factors for one axis: (decay, φ1, φ2). Plain floats and math (estimation.kernel compiles it)."""
+    x = drag_ns_per_m / mass_kg * dt_s
+    if x < 1e-3:  # the series: (x + expm1(−x))/x² loses 2ε/x to cancellation (exact at x = 0)
+        g1 = 1.0 - x / 2.0 + x * x / 6.0 - x * x * x / 24.0
+        g2 = 0.5 - x / 6.0 + x * x / 24.0 - x * x * x / 120.0
+    else:
+        em = math.expm1(-x)
+        g1, g2 = -em / x, (x + em) / (x * x)
+    return math.exp(-x), g1 * dt_s, g2 * dt_s * dt_s
 
 
 def first_order(start, target, dt_s: float, tau_s: float):
