@@ -104,15 +104,16 @@ def readline(proc: subprocess.Popen, timeout_s: float) -> str:
     return proc.stdout.readline().strip()
 
 
-def fly(n: int, mocap_rate_hz: float, window_s: float) -> dict:
-    """Fly n vehicles at the mocap rate; the window's figures (see the module docstring)."""
+def fly(n: int, mocap_rate_hz: float, window_s: float, *daemon_args: str) -> dict:
+    """Fly n vehicles at the mocap rate (the daemon given `daemon_args` too, e.g. --set ...); the
+    window's figures (see the module docstring)."""
     out = Path(tempfile.mkdtemp(prefix=f"bench-{n}v-{int(mocap_rate_hz)}hz-"))
     mav_port = free_udp_ports(n + 1)  # one block, so the mocap port cannot fall among the vehicles'
     mocap_port = mav_port + n
     sims, daemon = [], None
     try:
         sims = start_sims(n, mav_port, mocap_port, mocap_rate_hz, out)
-        daemon = start_daemon(n, mav_port, mocap_port, out)
+        daemon = start_daemon(n, mav_port, mocap_port, out, *daemon_args)
         try:
             wait_hovering(daemon, n, out)
         except FleetFailed as exc:

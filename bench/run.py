@@ -55,13 +55,16 @@ def run(quick: bool, say=print) -> dict:
         f"{2 * plan['tui_cycles'] + 1} windows of {plan['window_s']:.0f} s ...")
     attached = tui_attached.run(plan["window_s"], plan["tui_cycles"])
     say(tui_attached.table(attached))
-    by_rate = {r["mocap_rate_hz"]: r for r in latency}
+    at_200, polling = tick_latency.row(latency, 200.0) or {}, tick_latency.row(latency, 200.0, "poll") or {}
     return {
         "machine": machine(), "quick": quick, "duration_s": round(time.monotonic() - started, 1),
         "ukf": est, "ukf_speedup": est["ukf_speedup"],
         "tick_latency": latency,
-        "tick_p50_ms_200hz": by_rate[200.0].get("tick_p50_ms"), "tick_p99_ms_200hz": by_rate[200.0].get("tick_p99_ms"),
-        "cpu_ms_per_vehicle_tick": by_rate[200.0].get("cpu_ms_per_vehicle_tick"),
+        "tick_p50_ms_200hz": at_200.get("tick_p50_ms"), "tick_p99_ms_200hz": at_200.get("tick_p99_ms"),
+        "cpu_ms_per_vehicle_tick": at_200.get("cpu_ms_per_vehicle_tick"),
+        # the same with the daemon holding [host] cpu_latency_us = 0 (None: this user may not)
+        "tick_p99_ms_200hz_polling": polling.get("tick_p99_ms"),
+        "cpu_ms_per_vehicle_tick_polling": polling.get("cpu_ms_per_vehicle_tick"),
         "scale": fleets, "max_vehicles_100hz": scale.max_vehicles(fleets),
         "tui_attached": attached, "tui_p99_ratio": tui_attached.p99_ratio(attached),
     }
@@ -77,15 +80,21 @@ def targets(result: dict) -> list[str]:
     def verdict(ok: bool) -> str:
         return "met" if ok else "NOT met"
 
+    def polling(key: str, target: float) -> str:
+        value = result.get(key)
+        if value is None:
+            return ""
+        return f"; with [host] cpu_latency_us = 0: {verdict(value <= target)} ({value:.3f} ms)"
+
     return [
         f"- estimator step ≥ 10× faster than stock filterpy at ≤ 1e-9 relative difference: "
         f"{verdict(result['ukf_speedup'] >= 10 and worst <= 1e-9)} ({result['ukf_speedup']:.0f}×, {worst:.1e})",
         f"- p99 tick latency ≤ {TARGET_P99_MS:g} ms for one vehicle at 200 Hz mocap: "
         + (f"{verdict(p99 <= TARGET_P99_MS)} ({p99:.3f} ms)" if (p99 := result["tick_p99_ms_200hz"]) is not None
-           else "NOT met (the flight did not reach hover)"),
+           else "NOT met (the flight did not reach hover)") + polling("tick_p99_ms_200hz_polling", TARGET_P99_MS),
         f"- CPU per vehicle-tick ≤ {TARGET_CPU_MS:g} ms for one vehicle at 200 Hz (the daemon's CPU time over its ticks): "
         + (f"{verdict(cpu <= TARGET_CPU_MS)} ({cpu:.3f} ms)" if (cpu := result.get("cpu_ms_per_vehicle_tick")) is not None
-           else "NOT met (the flight did not reach hover)"),
+           else "NOT met (the flight did not reach hover)") + polling("cpu_ms_per_vehicle_tick_polling", TARGET_CPU_MS),
         f"- ≥ 32 vehicles at 100 Hz each from one daemon on this machine, simulators included: "
         f"{verdict(result['max_vehicles_100hz'] >= 32)} "
         f"(largest N measured holding 100 Hz with p99 < 5 ms: {result['max_vehicles_100hz']})",

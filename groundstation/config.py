@@ -189,6 +189,11 @@ class LogConfig:
 
 
 @dataclass(frozen=True)
+class HostConfig:
+    cpu_latency_us: int = _range(-1, 100000)  # -1 = leave the CPUs' idle states alone; host.py
+
+
+@dataclass(frozen=True)
 class FleetEntry:
     """One `[[vehicles]]` entry: the keys that differ from the sections above for that vehicle."""
 
@@ -212,6 +217,7 @@ class Config:
     link: LinkConfig
     mocap: MocapConfig
     log: LogConfig
+    host: HostConfig
     vehicles: tuple[FleetEntry, ...] = ()  # [[vehicles]]: empty = the one vehicle of the sections above
     # "section.key" -> where its value came from (a file, --set, [[vehicles]] set), for the keys that
     # did not keep their default; the daemon says where e.g. the mass it flies with came from

@@ -25,6 +25,7 @@ from groundstation.commands import FleetCommands
 from groundstation.config import Config
 from groundstation.control_socket import ControlServer, default_path
 from groundstation.fleet import Fleet, build
+from groundstation.host import request_cpu_latency
 from groundstation.flightlog import FlightLog
 from groundstation.lines import LineWriter
 from groundstation.runtime import FlightError
@@ -58,6 +59,11 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
     def _print_event(t: float, text: str) -> None:
         err.line(f"[{time.strftime('%H:%M:%S')}] {text}")
 
+    request = None
+    if opts.worker_of == 0:  # system-wide: the fleet's parent asks for all of its workers
+        request, line = request_cpu_latency(cfg.host.cpu_latency_us)
+        if line:
+            _print_event(0, line)
     try:
         if opts.workers > 1 and len(cfg.vehicles) > 1:
             from groundstation import workers
@@ -66,6 +72,8 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
                 return await workers.supervise(cfg, opts, out, err)
         return await _fly(cfg, opts, out, _print_event)
     finally:
+        if request is not None:
+            request.release()
         if out.dropped or err.dropped:
             _print_event(0, f"{out.dropped} status and {err.dropped} event lines dropped: nobody was reading them")
         out.close()

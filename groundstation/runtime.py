@@ -251,9 +251,6 @@ class Runtime:
 
     def _on_pose(self, pose) -> None:
         self._tick(pose)
-        # never the vehicle's own estimate back to it as external vision
-        if self._forward_odometry:
-            self.link.send_pose(pose)
         self._first_pose.set()
 
     def _arm_watchdog(self, delay_s: float) -> None:
@@ -268,8 +265,13 @@ class Runtime:
     def _tick(self, pose) -> None:
         now = time.monotonic()
         cmd = self.loop.step(pose, now, self.link.status)
+        # the pose goes on to the vehicle as external vision, with the setpoint where the link can
+        # (never the vehicle's own estimate back to it: _forward_odometry)
+        forward = pose if pose is not None and self._forward_odometry else None
         if cmd is not None:
-            self.link.send(cmd)
+            self.link.send(cmd, forward)
+        elif forward is not None:
+            self.link.send_pose(forward)
         latency_s = math.nan
         if pose is not None:
             latency_s = time.monotonic() - pose.received_s

@@ -6,8 +6,8 @@ fleet in one process that is most of the cost, so the streamed messages are pack
 high-rate incoming ones (SET_ATTITUDE_TARGET, ODOMETRY) decoded here, byte for byte as pymavlink
 does (the tests compare both): same header, payload truncation of trailing zeros, CRC with the
 message's crc_extra, the connection's sequence number and counters. Anything else (signing on, a
-signed or MAVLink 1 frame, several frames in one datagram, other messages, a bad CRC) goes to
-pymavlink as before.
+signed or MAVLink 1 frame, other messages, a bad CRC, anywhere in a datagram) goes to pymavlink as
+before, the whole datagram.
 """
 
 from __future__ import annotations
@@ -57,24 +57,41 @@ class FastDecoder:
     def __init__(self, msg_classes: list[Any]) -> None:
         self._types = {cls.id: (cls.unpacker, bytes([cls.crc_extra])) for cls in msg_classes}
 
-    def decode(self, data: bytes) -> tuple[int, int, int, tuple] | None:
-        """(msg_id, sysid, compid, payload values in wire order) of a datagram that is exactly one
-        valid unsigned MAVLink 2 frame of a known id; None for anything else (pymavlink's job)."""
-        n = len(data)
-        if n < HEADER_LEN + 3 or data[0] != MAGIC_V2 or data[2] != 0 or n != HEADER_LEN + 2 + data[1]:
+    def decode(self, data: bytes) -> list[tuple[int, int, int, tuple]] | None:
+        """[(msg_id, sysid, compid, payload values in wire order), ...] of a datagram that is one or
+        several valid unsigned MAVLink 2 frames of known ids, back to back (a ground station may send
+        a tick's setpoint and ODOMETRY in one datagram, as PX4 batches its own); None if any part of
+        it is anything else (pymavlink's job, the whole datagram)."""
+        frames = []
+        start, n = 0, len(data)
+        while start < n:
+            decoded = self._frame(data, start)
+            if decoded is None:
+                return None
+            frames.append(decoded[0])
+            start = decoded[1]
+        return frames or None
+
+    def _frame(self, data: bytes, start: int) -> tuple[tuple[int, int, int, tuple], int] | None:
+        """The frame at `start` and where the next begins, or None."""
+        if len(data) - start < HEADER_LEN + 3 or data[start] != MAGIC_V2 or data[start + 2] != 0:
             return None
-        msg_id = data[7] | (data[8] << 8) | (data[9] << 16)
+        plen = data[start + 1]
+        end = start + HEADER_LEN + plen + 2
+        if end > len(data):
+            return None
+        msg_id = data[start + 7] | (data[start + 8] << 8) | (data[start + 9] << 16)
         known = self._types.get(msg_id)
         if known is None:
             return None
         unpacker, extra = known
-        plen = data[1]
         if plen > unpacker.size:
             return None
         view = memoryview(data)
-        if mcrf4xx(extra, mcrf4xx(view[1 : HEADER_LEN + plen], 0xFFFF)) != CRC.unpack_from(data, HEADER_LEN + plen)[0]:
+        body_end = start + HEADER_LEN + plen
+        if mcrf4xx(extra, mcrf4xx(view[start + 1:body_end], 0xFFFF)) != CRC.unpack_from(data, body_end)[0]:
             return None
-        payload = data[HEADER_LEN : HEADER_LEN + plen]
+        payload = data[start + HEADER_LEN:body_end]
         if plen < unpacker.size:
             payload += bytes(unpacker.size - plen)
-        return msg_id, data[5], data[6], unpacker.unpack(payload)
+        return (msg_id, data[start + 5], data[start + 6], unpacker.unpack(payload)), end

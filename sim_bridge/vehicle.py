@@ -405,11 +405,12 @@ class SimVehicle:
             self._conn.clients.add(addr)
             self._conn.clients_last_alive[addr] = time.time()
 
-    def _on_fast_datagram(self, decoded: tuple[int, int, int, tuple], addr: Any) -> None:
-        """What _on_datagram does for one valid unsigned frame, decoded by sim_bridge.mavfast."""
+    def _on_fast_datagram(self, frames: list[tuple[int, int, int, tuple]], addr: Any) -> None:
+        """What _on_datagram does for valid unsigned frames, decoded by sim_bridge.mavfast."""
         self.stats["datagrams"] += 1
-        msg_id, src_system, src_component, values = decoded
-        if not (src_system == self.sysid and src_component == self.compid):  # else our own, looped back
+        for msg_id, src_system, src_component, values in frames:
+            if src_system == self.sysid and src_component == self.compid:  # our own, looped back
+                continue
             self.stats["messages_received"] += 1
             try:
                 self._fast_handlers[msg_id](values)

@@ -8,7 +8,7 @@ realised T3 late on top of the rate loop's and the motors' lags. Over that lag a
 than M is carried ahead of eq. (3) by the part of the push not yet resisted, and one heavier than M
 falls behind: the hand then feels the position loop pulling the vehicle back onto its reference,
 as extra damping on a light vehicle and missing damping on a heavy one (docs/felt_dynamics.md).
-Feeding the jerk of a_r − f̂/m forward (position._tilt_rate_feedforward_f) turns the thrust axis as
+Feeding the jerk of a_r − f̂/m forward (position._law) turns the thrust axis as
 fast as the ask changes. f̂ is noisy, so both derivatives are taken through a first-order filter
 (`[controller] jerk_feedforward_filter_s`); a reference with a jerk of its own (braking) gives that
 one instead of its derivative. World NED, m/s³.

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from groundstation import frames
 from groundstation.config import ControllerConfig
@@ -49,8 +50,8 @@ class PositionController:
         self.rate_gain = np.array([1.0, 1.0, 0.0]) / cfg.attitude_time_constant_s
         self.rate_gain[2] = 1.0 / cfg.yaw_time_constant_s
         self._rate_max = np.asarray(cfg.max_body_rate_rad_s)
-        self._rate_gain_f = tuple(self.rate_gain.tolist())
-        self._rate_max_f = tuple(float(v) for v in np.broadcast_to(self._rate_max, 3))
+        self._gains = np.array([self._kp, self._kd, self._tan_tilt, *self.rate_gain,
+                                *np.broadcast_to(self._rate_max, 3)], dtype=np.float64)
 
     def update(
         self,
@@ -65,87 +66,132 @@ class PositionController:
         """One control step. `force_ned_n` is the external force to cancel (zero to not cancel);
         `torque_rate_frd_rad_s` is the steady rate offset an external torque (or a gyro bias) adds
         to the onboard rate loop's response, T2·I⁻¹τ̂, which the command subtracts."""
-        # plain floats throughout (the formulas of the numpy forms below, in the same order): on
-        # 3-vectors each numpy operation costs ~1 µs, more than its arithmetic, and this runs at the
-        # control rate for every vehicle of a fleet
-        cfg, kp, kd, g = self.cfg, self._kp, self._kd, frames.GRAVITY_M_S2
-        px, py, pz = _floats(position_ned_m)
-        rx, ry, rz = _floats(ref.position_ned_m)
-        ax, ay, az = kp * (rx - px), kp * (ry - py), kp * (rz - pz)
-        if cfg.feedforward:
-            (rvx, rvy, rvz), (rax, ray, raz) = _floats(ref.velocity_ned_m_s), _floats(ref.accel_ned_m_s2)
-            vx, vy, vz = _floats(velocity_ned_m_s)
-            ax += kd * (rvx - vx) + rax
-            ay += kd * (rvy - vy) + ray
-            az += kd * (rvz - vz) + raz
-        else:
-            vx, vy, vz = _floats(velocity_ned_m_s)
-            ax -= kd * vx
-            ay -= kd * vy
-            az -= kd * vz
-        if cfg.force_compensation:
-            fx, fy, fz = _floats(force_ned_n)
-            ax -= fx / mass_kg
-            ay -= fy / mass_kg
-            az -= fz / mass_kg
-        # v̇ = g e3 − c R e3 + f/m  ⇒  the thrust axis R e3 must point along g e3 − a_cmd
-        nx, ny, nz = 0.0 - ax, 0.0 - ay, g - az
-        nz = max(nz, 0.2 * g)  # never ask to push downwards
-        horizontal = math.hypot(nx, ny)
-        limit = nz * self._tan_tilt
-        if horizontal > limit:
-            nx *= limit / horizontal
-            ny *= limit / horizontal
-        tilt = math.atan2(min(horizontal, limit), nz)
-        q = _floats(q_frd_to_ned)
-        w, x, y, z = q
-        zbx, zby, zbz = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)  # frames.body_z_ned
-        thrust = max(nx * zbx + ny * zby + nz * zbz, 0.0)
-        norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-        q_des = _attitude_from_thrust_axis_f(nx / norm, ny / norm, nz / norm, ref.yaw_rad)
-        ex, ey, ez = frames.quat_log_f(frames.quat_mul_f((w, -x, -y, -z), q_des))  # attitude_rates
-        gx, gy, gz = self._rate_gain_f
-        wx, wy, wz = gx * ex, gy * ey, gz * ez
-        if cfg.feedforward:  # a turning yaw reference: its rate (world down ≈ body z near hover)
-            wz += ref.yaw_rate_rad_s
-        if cfg.feedforward and ref.jerk_ned_m_s3 is not None:
-            fx, fy, fz = _tilt_rate_feedforward_f(q, nx, ny, nz, norm, _floats(ref.jerk_ned_m_s3))
-            wx, wy, wz = wx + fx, wy + fy, wz + fz
-        if cfg.force_compensation and torque_rate_frd_rad_s is not None:
-            tx, ty, tz = _floats(torque_rate_frd_rad_s)
-            wx, wy, wz = wx - tx, wy - ty, wz - tz
-        mx, my, mz = self._rate_max_f
-        rates = np.array((min(max(wx, -mx), mx), min(max(wy, -my), my), min(max(wz, -mz), mz)))
-        return AttitudeRateCommand(thrust, rates, tilt)
+        torque = torque_rate_frd_rad_s is not None
+        jerk = ref.jerk_ned_m_s3 is not None
+        thrust, wx, wy, wz, tilt = _law(
+            _vec(position_ned_m), _vec(velocity_ned_m_s), _vec(q_frd_to_ned), _vec(ref.position_ned_m),
+            _vec(ref.velocity_ned_m_s), _vec(ref.accel_ned_m_s2), _vec(ref.jerk_ned_m_s3) if jerk else _ZERO3,
+            _vec(force_ned_n), _vec(torque_rate_frd_rad_s) if torque else _ZERO3, float(ref.yaw_rad),
+            float(ref.yaw_rate_rad_s), float(mass_kg), self._gains, self.cfg.feedforward,
+            self.cfg.force_compensation, jerk, torque)
+        return AttitudeRateCommand(thrust, np.array((wx, wy, wz)), tilt)
 
 
-def _floats(v) -> list[float]:
-    """A vector as Python floats (ndarray.tolist() is the fast way; anything else element-wise)."""
-    return v.tolist() if type(v) is np.ndarray and v.dtype == np.float64 else [float(c) for c in v]
+_ZERO3 = np.zeros(3)
 
 
+def _vec(v) -> np.ndarray:
+    """A vector as the float64 array _law takes (a no-op for one already)."""
+    return v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=np.float64)
 
-def _attitude_from_thrust_axis_f(zx: float, zy: float, zz: float, yaw_rad: float) -> tuple:
-    """attitude_from_thrust_axis on floats, the quaternion as a 4-tuple."""
-    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)  # the course x axis (cx, cy, 0)
+
+@njit(cache=True, error_model="numpy")
+def _rotmat_to_quat(m00, m01, m02, m10, m11, m12, m20, m21, m22):
+    """frames.rotmat_to_quat_f (the largest of the trace and the diagonal picks the formula, the
+    first of equals as Python's max does), normalized with w ≥ 0."""
+    tr = m00 + m11 + m22
+    i, best = 0, tr
+    if m00 > best:
+        i, best = 1, m00
+    if m11 > best:
+        i, best = 2, m11
+    if m22 > best:
+        i = 3
+    if i == 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif i == 1:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif i == 2:
+        s = 2.0 * math.sqrt(1.0 - m00 + m11 - m22)
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 - m00 - m11 + m22)
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)  # frames.quat_normalize_f
+    n = -n if w / n < 0.0 else n
+    return w / n, x / n, y / n, z / n
+
+
+@njit(cache=True, error_model="numpy")
+def _quat_log(w, x, y, z):
+    """frames.quat_log_f: normalized first, then 2 atan2(|v|, w) v/|v|."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    n = -n if w / n < 0.0 else n
+    w, x, y, z = w / n, x / n, y / n, z / n
+    w = min(max(w, -1.0), 1.0)
+    s = math.sqrt(x * x + y * y + z * z)
+    scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
+    return x * scale, y * scale, z * scale
+
+
+# The law of PositionController.update, compiled: the formulas of the numpy forms below
+# (attitude_from_thrust_axis, attitude_rates, tilt_rate_feedforward) in floats, in the same order
+# (tests/control/test_position.py holds the two together). In Python on floats it was ~15 µs a
+# tick, most of it the interpreter; compiled, the call costs more than its arithmetic.
+@njit("UniTuple(f8, 5)(f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8, f8, f8, f8[::1],"
+      " b1, b1, b1, b1)", cache=True, error_model="numpy")
+def _law(p, v, q, rp, rv, ra, jerk, force, torque_rate, yaw, yaw_rate, mass, gains, feedforward,
+         force_compensation, has_jerk, has_torque_rate):
+    """(thrust m/s², body rates FRD rad/s (3 floats), tilt rad); gains = (kp, kd, tan(max tilt),
+    the three rate gains, the three rate limits)."""
+    kp, kd, tan_tilt, g = gains[0], gains[1], gains[2], frames.GRAVITY_M_S2
+    ax, ay, az = kp * (rp[0] - p[0]), kp * (rp[1] - p[1]), kp * (rp[2] - p[2])
+    if feedforward:
+        ax += kd * (rv[0] - v[0]) + ra[0]
+        ay += kd * (rv[1] - v[1]) + ra[1]
+        az += kd * (rv[2] - v[2]) + ra[2]
+    else:
+        ax -= kd * v[0]
+        ay -= kd * v[1]
+        az -= kd * v[2]
+    if force_compensation:
+        ax -= force[0] / mass
+        ay -= force[1] / mass
+        az -= force[2] / mass
+    # v̇ = g e3 − c R e3 + f/m  ⇒  the thrust axis R e3 must point along g e3 − a_cmd
+    nx, ny, nz = 0.0 - ax, 0.0 - ay, g - az
+    nz = max(nz, 0.2 * g)  # never ask to push downwards
+    horizontal = math.hypot(nx, ny)
+    limit = nz * tan_tilt
+    if horizontal > limit:
+        nx *= limit / horizontal
+        ny *= limit / horizontal
+    tilt = math.atan2(min(horizontal, limit), nz)
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    zbx, zby, zbz = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)  # frames.body_z_ned
+    thrust = max(nx * zbx + ny * zby + nz * zbz, 0.0)
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    # the desired attitude: body z along the axis, heading yaw (attitude_from_thrust_axis)
+    zx, zy, zz = nx / norm, ny / norm, nz / norm
+    cx, cy = math.cos(yaw), math.sin(yaw)  # the course x axis (cx, cy, 0)
     yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx  # y = z × x_course
     n = math.sqrt(yx * yx + yy * yy + yz * yz)
     yx, yy, yz = yx / n, yy / n, yz / n
     xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # x = y × z
-    return frames.rotmat_to_quat_f(xx, yx, zx, xy, yy, zy, xz, yz, zz)
-
-
-def _tilt_rate_feedforward_f(q, nx: float, ny: float, nz: float, norm: float, jerk) -> tuple:
-    """tilt_rate_feedforward on floats: q a 4-sequence, the axis (nx, ny, nz) of length `norm`."""
-    jx, jy, jz = jerk
-    zx, zy, zz = nx / norm, ny / norm, nz / norm
-    along = zx * jx + zy * jy + zz * jz
-    dx, dy, dz = -(jx - zx * along) / norm, -(jy - zy * along) / norm, -(jz - zz * along) / norm
-    w, x, y, z = q
-    # R(q)ᵀ z_dot: the columns of R (frames.quat_to_rotmat) dotted with z_dot
-    bx = (1 - 2 * (y * y + z * z)) * dx + 2 * (x * y + w * z) * dy + 2 * (x * z - w * y) * dz
-    by = 2 * (x * y - w * z) * dx + (1 - 2 * (x * x + z * z)) * dy + 2 * (y * z + w * x) * dz
-    return (-by, bx, 0.0)
+    dw, dx, dy, dz = _rotmat_to_quat(xx, yx, zx, xy, yy, zy, xz, yz, zz)
+    # q* ⊗ q_des and its log (attitude_rates)
+    ew = w * dw + x * dx + y * dy + z * dz
+    ex = w * dx - x * dw - y * dz + z * dy
+    ey = w * dy + x * dz - y * dw - z * dx
+    ez = w * dz - x * dy + y * dx - z * dw
+    ex, ey, ez = _quat_log(ew, ex, ey, ez)
+    wx, wy, wz = gains[3] * ex, gains[4] * ey, gains[5] * ez
+    if feedforward:  # a turning yaw reference: its rate (world down ≈ body z near hover)
+        wz += yaw_rate
+    if feedforward and has_jerk:  # tilt_rate_feedforward
+        jx, jy, jz = jerk[0], jerk[1], jerk[2]
+        along = zx * jx + zy * jy + zz * jz
+        tx, ty, tz = -(jx - zx * along) / norm, -(jy - zy * along) / norm, -(jz - zz * along) / norm
+        # R(q)ᵀ z_dot: the columns of R (frames.quat_to_rotmat) dotted with z_dot
+        bx = (1 - 2 * (y * y + z * z)) * tx + 2 * (x * y + w * z) * ty + 2 * (x * z - w * y) * tz
+        by = 2 * (x * y - w * z) * tx + (1 - 2 * (x * x + z * z)) * ty + 2 * (y * z + w * x) * tz
+        wx, wy = wx - by, wy + bx
+    if force_compensation and has_torque_rate:
+        wx, wy, wz = wx - torque_rate[0], wy - torque_rate[1], wz - torque_rate[2]
+    mx, my, mz = gains[6], gains[7], gains[8]
+    return thrust, min(max(wx, -mx), mx), min(max(wy, -my), my), min(max(wz, -mz), mz), tilt
 
 
 def attitude_from_thrust_axis(z_body_ned: np.ndarray, yaw_rad: float) -> np.ndarray:

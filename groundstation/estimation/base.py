@@ -40,9 +40,9 @@ INITIAL_TORQUE_SIGMA_NM = 0.02
 HEALTHY_MAX_SIGMA = ((POS, 0.5), (VEL, 2.0), (RATES, 5.0), (ATT, 0.3), (FORCE, 10.0), (TORQUE, 1.0))
 TIME_TOLERANCE_S = 1e-6
 _ZEROS = [0.0] * N_STATE
-_HEALTHY_MAX_VARIANCE = [0.0] * N_STATE  # per state, from HEALTHY_MAX_SIGMA
+HEALTHY_MAX_VARIANCE = [0.0] * N_STATE  # per state, from HEALTHY_MAX_SIGMA
 for _block, _sigma in HEALTHY_MAX_SIGMA:
-    _HEALTHY_MAX_VARIANCE[_block] = [_sigma**2] * (_block.stop - _block.start)
+    HEALTHY_MAX_VARIANCE[_block] = [_sigma**2] * (_block.stop - _block.start)
 
 
 class ErrorStateUKF(abc.ABC):
@@ -172,10 +172,14 @@ class ErrorStateUKF(abc.ABC):
     def update(self, pose: Pose) -> UpdateResult:
         """Fuse a pose taken at the filter time (call predict(pose.t_s, …) first)."""
         self._require_at(pose.t_s, "pose")
-        z = self._measurement(pose)
-        result = self._correct(lambda: self._update_moments(self._x, self._P, z), N_MEAS)
+        result = self._update_pose(pose)
         self._nis = result.nis
         return result
+
+    def _update_pose(self, pose: Pose) -> UpdateResult:
+        """The pose's measurement, update and reset (ForceEstimator: one compiled call)."""
+        z = self._measurement(pose)
+        return self._correct(lambda: self._update_moments(self._x, self._P, z), N_MEAS)
 
     def update_imu(self, sample: ImuSample) -> UpdateResult:
         """Fuse one accelerometer sample taken at the filter time: call predict(sample.t_s, …)
@@ -288,17 +292,21 @@ class ErrorStateUKF(abc.ABC):
 
     def state(self) -> EstimatorState:
         self._require_initialized()
-        # called every control tick: plain floats (a NaN fails every comparison), one numpy call
+        healthy, force_sigma = self._health()
+        return EstimatorState(*self._snapshot_fields(self._t_s, self._x, self._q_ref),
+                              force_sigma_n=force_sigma, nis=self._nis, healthy=healthy and not self._failed,
+                              imu_nis=self._imu_nis)
+
+    def _health(self) -> tuple[bool, np.ndarray]:
+        """(every variance > 0 and within HEALTHY_MAX_SIGMA, x, q_ref and P finite; the force's 1-σ
+        per NED axis, N) of the filter as it is (ForceEstimator: compiled)."""
+        # plain floats (a NaN fails every comparison), one numpy call
         diag = self._P.diagonal().tolist()
-        healthy = (not self._failed
-                   and all(map(operator.gt, diag, _ZEROS))
-                   and all(map(operator.lt, diag, _HEALTHY_MAX_VARIANCE))
+        healthy = (all(map(operator.gt, diag, _ZEROS))
+                   and all(map(operator.lt, diag, HEALTHY_MAX_VARIANCE))
                    and all(map(math.isfinite, self._x.tolist() + self._q_ref.tolist()))
                    and bool(np.isfinite(self._P).all()))
-        force_sigma = np.array([math.sqrt(max(d, 0.0)) for d in diag[FORCE]])
-        return EstimatorState(*self._snapshot_fields(self._t_s, self._x, self._q_ref),
-                              force_sigma_n=force_sigma, nis=self._nis, healthy=healthy,
-                              imu_nis=self._imu_nis)
+        return healthy, np.array([math.sqrt(max(d, 0.0)) for d in diag[FORCE]])
 
     # ---- helpers ----------------------------------------------------------------------------
     def _snapshot(self, t_s: float, x: np.ndarray, q_ref: np.ndarray) -> PredictedState:

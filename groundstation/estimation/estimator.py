@@ -2,8 +2,8 @@
 
 At 18 states the numpy version's cost was its call overhead (1-3 µs a call on these tiny arrays,
 ~60 calls a step), not its flops; `kernel` runs each step (predict, pose update, accelerometer
-update, the look-ahead) as one compiled call. The mean-only attitude maths around them stays in
-plain floats (model.fold_attitude, attitude_error).
+update with its reset, the look-ahead, the health check) as one compiled call; the mean's attitude
+maths that stays in Python is plain floats (model.fold_attitude).
 `python -m bench.ukf` measures it against StockUKF and checks that both give the same numbers.
 """
 
@@ -13,8 +13,9 @@ import numpy as np
 
 from groundstation.config import EstimatorConfig, VehicleConfig
 from groundstation.estimation import kernel, model
-from groundstation.estimation.base import ErrorStateUKF
-from groundstation.estimation.layout import N_STATE
+from groundstation.estimation.base import HEALTHY_MAX_VARIANCE, ErrorStateUKF
+from groundstation.estimation.layout import N_MEAS, N_STATE
+from groundstation.estimation.state import UpdateResult
 from groundstation.types import Pose
 
 
@@ -30,6 +31,7 @@ class ForceEstimator(ErrorStateUKF):
         self._wm, self._wc = points.Wm.copy(), points.Wc.copy()
         self._q_terms = model.process_noise_terms(estimator_cfg)
         self._packed = kernel.pack_params(self._params)
+        self._max_variance = np.array(HEALTHY_MAX_VARIANCE)
 
     def _params_changed(self) -> None:
         self._packed = kernel.pack_params(self._params)
@@ -40,6 +42,20 @@ class ForceEstimator(ErrorStateUKF):
         if not ok:
             raise np.linalg.LinAlgError("P is not positive definite")
         return x, P, q_ref_next
+
+    def _update_pose(self, pose: Pose) -> UpdateResult:
+        if not self._failed:  # else P is the one the failed predict could not factor: StockUKF fails too
+            x, P, q_ref, innovation, nis, ok = kernel.update_pose_reset(
+                self._x, self._P, self._q_ref, np.ascontiguousarray(pose.position_ned_m, float),
+                np.ascontiguousarray(pose.q_frd_to_ned, float), self._R)
+            if ok:
+                self._x, self._P, self._q_ref = x, P, q_ref
+                return UpdateResult(innovation, nis)
+        self._failed = True
+        return UpdateResult(np.full(N_MEAS, np.nan), float("nan"))
+
+    def _health(self):
+        return kernel.health(self._x, self._P, self._q_ref, self._max_variance)
 
     def _update_moments(self, x, P, z):
         if self._failed:  # P is the one the failed predict could not factor: StockUKF fails too
@@ -61,10 +77,6 @@ class ForceEstimator(ErrorStateUKF):
 
     def _look_ahead(self, dt_s, thrust_mean, rates_cmd):
         return kernel.look_ahead(self._x, self._q_ref, dt_s, thrust_mean, rates_cmd, self._packed)
-
-    def _measurement(self, pose: Pose) -> np.ndarray:
-        return np.array(np.asarray(pose.position_ned_m, float).tolist()
-                        + model.attitude_error(self._q_ref, pose.q_frd_to_ned))
 
     def _fold_attitude(self, q_ref, dtheta):
         return model.fold_attitude(q_ref, dtheta)

@@ -48,6 +48,8 @@ _qexp = njit(**_JIT)(frames.quat_exp_f)
 _qnormalize = njit(**_JIT)(frames.quat_normalize_f)
 _lag = njit(**_JIT)(model.lag_factors)
 _drag_step = njit(**_JIT)(model.drag_step)
+_fold = njit(**_JIT)(model.fold_attitude_f)
+_attitude_error = njit(**_JIT)(model.attitude_error_f)
 
 
 @njit(**_JIT)
@@ -267,6 +269,44 @@ def update_pose(x, P, z, R):
             pxz_t[i, k] = P[idx[i], k]
     x_new, P_new, nis, ok = _correct(x, P, S, pxz_t, innovation, m)
     return x_new, P_new, innovation, nis, ok
+
+
+@njit("(f8[::1], f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[:, ::1])", **_JIT)
+def update_pose_reset(x, P, q_ref, position, q, R):
+    """(x, P, q_ref, innovation, NIS, ok) after fusing a pose (position NED m, attitude q FRD→NED)
+    and the reset that follows it: z = [position, model.attitude_error_f(q_ref, q)] through
+    update_pose, then the corrected δθ folded into q_ref (model.fold_attitude) and zeroed."""
+    z = np.empty(6)
+    z[0], z[1], z[2] = position[0], position[1], position[2]
+    z[3], z[4], z[5] = _attitude_error(q_ref[0], q_ref[1], q_ref[2], q_ref[3], q[0], q[1], q[2], q[3])
+    x_new, P_new, innovation, nis, ok = update_pose(x, P, z, R)
+    if not ok:
+        return x, P, q_ref, innovation, nis, False
+    q_new = np.array(_fold(q_ref[0], q_ref[1], q_ref[2], q_ref[3], x_new[9], x_new[10], x_new[11]))
+    x_new[9] = x_new[10] = x_new[11] = 0.0
+    return x_new, P_new, q_new, innovation, nis, True
+
+
+@njit("(f8[::1], f8[:, ::1], f8[::1], f8[::1])", **_JIT)
+def health(x, P, q_ref, max_variance):
+    """(healthy, force 1-σ (3,) N) of ErrorStateUKF.state: every variance > 0 and below its bound,
+    x, q_ref and P finite (a NaN fails every comparison); the force's σ from P's diagonal."""
+    healthy = True
+    for i in range(N):
+        d = P[i, i]
+        if not (d > 0.0 and d < max_variance[i]) or not math.isfinite(x[i]):
+            healthy = False
+        for j in range(N):
+            if not math.isfinite(P[i, j]):
+                healthy = False
+    for i in range(4):
+        if not math.isfinite(q_ref[i]):
+            healthy = False
+    sigma = np.empty(3)
+    for a in range(3):
+        d = P[12 + a, 12 + a]
+        sigma[a] = 0.0 if d < 0.0 else math.sqrt(d)  # Python's max(d, 0.0): a NaN stays NaN
+    return healthy, sigma
 
 
 @njit("(f8[:, ::1], f8[::1], f8, f8[::1])", **_JIT)

@@ -173,10 +173,14 @@ def process_noise_terms(cfg: EstimatorConfig) -> np.ndarray:
 # estimation.kernel's, compiled.) The equivalence tests check these against the generic versions.
 
 def fold_attitude(q_ref, dtheta) -> np.ndarray:
-    """frames.quat_normalize(q_ref ⊗ exp(δθ)) for one attitude, in floats (frames.quat_exp_f,
-    quat_mul_f and quat_normalize_f written out: this runs on every update)."""
-    w, x, y, z = q_ref.tolist()
-    vx, vy, vz = dtheta.tolist()
+    """frames.quat_normalize(q_ref ⊗ exp(δθ)) for one attitude (fold_attitude_f)."""
+    return np.array(fold_attitude_f(*q_ref.tolist(), *dtheta.tolist()))
+
+
+def fold_attitude_f(w, x, y, z, vx, vy, vz) -> tuple:
+    """fold_attitude on floats, q_ref = (w, x, y, z) and δθ = (vx, vy, vz) (frames.quat_exp_f,
+    quat_mul_f and quat_normalize_f written out: this runs on every update; estimation.kernel
+    compiles this same function)."""
     angle = math.sqrt(vx * vx + vy * vy + vz * vz)
     half = 0.5 * angle
     scale = 0.5 - angle * angle / 48.0 if angle < 1e-8 else math.sin(half) / angle
@@ -188,13 +192,12 @@ def fold_attitude(q_ref, dtheta) -> np.ndarray:
     n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     if qw < 0.0:
         n = -n
-    return np.array((qw / n, qx / n, qy / n, qz / n))
+    return (qw / n, qx / n, qy / n, qz / n)
 
 
-def attitude_error(q_ref, q) -> list:
-    """frames.quat_log(q_ref* ⊗ q) for one attitude, in floats."""
-    rw, rx, ry, rz = q_ref.tolist()
-    qw, qx, qy, qz = np.asarray(q, float).tolist()
+def attitude_error_f(rw, rx, ry, rz, qw, qx, qy, qz) -> tuple:
+    """frames.quat_log(q_ref* ⊗ q) for one attitude, in floats: q_ref = (rw, rx, ry, rz), q = (qw,
+    qx, qy, qz) (the pose update's measurement; estimation.kernel compiles this function)."""
     # q_ref* ⊗ q, and its log without normalizing: 2 atan2(s, w) v/s does not depend on the
     # scale (nor, to round-off, does its small-angle limit 2v/w for a unit-norm product)
     w = rw * qw + rx * qx + ry * qy + rz * qz
@@ -205,4 +208,4 @@ def attitude_error(q_ref, q) -> list:
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
     scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
-    return [x * scale, y * scale, z * scale]
+    return (x * scale, y * scale, z * scale)

@@ -29,8 +29,10 @@ class VehicleLink(Protocol):
     async def connect(self) -> None:
         """Wait for the vehicle's heartbeat (raises TimeoutError) and start our own."""
 
-    def send(self, cmd: Command) -> bool:
-        """Send one attitude-rate / thrust setpoint; refuses (False) anything non-finite."""
+    def send(self, cmd: Command, pose: Pose | None = None) -> bool:
+        """Send one attitude-rate / thrust setpoint; refuses (False) anything non-finite. With
+        `pose`, also forward it as external vision (send_pose), in the same datagram where the
+        link can (a refused setpoint does not hold the pose back)."""
 
     def send_pose(self, pose: Pose) -> None:
         """Forward a mocap pose to the vehicle as external vision."""

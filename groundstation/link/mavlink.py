@@ -450,7 +450,10 @@ class MavlinkLink:
     def _boot_ms(self) -> int:
         return int((time.monotonic() - self._boot_s) * 1000) & 0xFFFFFFFF
 
-    def send(self, cmd: Command) -> bool:
+    def send(self, cmd: Command, pose: Pose | None = None) -> bool:
+        """The setpoint, and `pose` (if given) as ODOMETRY in the same datagram: one sendto a tick
+        instead of two, and one datagram for the vehicle to read (PX4 and sim_bridge parse every
+        frame of a datagram). A refused setpoint still lets the pose go, alone."""
         rates = cmd.rates_frd_rad_s
         p, q, r = rates.tolist() if type(rates) is np.ndarray else (float(v) for v in rates)
         thrust = float(cmd.thrust_norm)
@@ -458,38 +461,57 @@ class MavlinkLink:
         # (thrust in [0, 1] is finite; a NaN fails the comparison)
         if not (0.0 <= thrust <= 1.0 and math.isfinite(p) and math.isfinite(q) and math.isfinite(r)):
             self.status.counters["rejected_setpoints"] += 1
+            if pose is not None:
+                self.send_pose(pose)
             return False
         if FAST_ENCODING:
             conn = self._conn
             sysid, compid = self.target
             frame = SETPOINT_ENCODER.frame(conn.mav, _SETPOINT_PAYLOAD.pack(
                 self._boot_ms(), 1.0, 0.0, 0.0, 0.0, p, q, r, thrust, sysid, compid, IGNORE_ATTITUDE))
-            conn.write(frame)
+            if pose is None:
+                conn.write(frame)
+            else:
+                odometry = self._odometry_frame(pose)
+                conn.write(frame + odometry)
             self._port.sent_frame(sysid, frame)
+            if pose is not None:
+                self._sent_odometry(odometry)
         else:
             self._conn.mav.set_attitude_target_send(
                 self._boot_ms(), *self.target, IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0], p, q, r, thrust)
+            if pose is not None:
+                self.send_pose(pose)
         self.status.counters["setpoints_sent"] += 1
         return True
 
     def send_pose(self, pose: Pose) -> None:
+        if FAST_ENCODING:
+            frame = self._odometry_frame(pose)
+            self._conn.write(frame)
+            self._sent_odometry(frame)
+            return
         p, q = pose.position_ned_m, pose.q_frd_to_ned
         x, y, z = p.tolist() if type(p) is np.ndarray else (float(v) for v in p)
         qw, qx, qy, qz = q.tolist() if type(q) is np.ndarray else (float(v) for v in q)
-        # the capture time on the clock our TIMESYNC answers carry: PX4 maps it onto its own
-        time_usec = int(pose.t_s * 1e6)
-        if FAST_ENCODING:
-            # everything after q is the same in every frame: packed once (_odometry_tail)
-            frame = ODOMETRY_ENCODER.frame(
-                self._conn.mav, _ODOMETRY_HEAD.pack(time_usec, x, y, z, qw, qx, qy, qz) + self._odo_tail)
-            self._conn.write(frame)
-            self._port.sent_frame(0, frame)  # ODOMETRY has no target: every link's .tlog, as pymavlink's callback
-        else:
-            nan = math.nan
-            self._conn.mav.odometry_send(
-                time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                x, y, z, [qw, qx, qy, qz], nan, nan, nan, nan, nan, nan,
-                self._odo_cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
+        nan = math.nan
+        self._conn.mav.odometry_send(
+            int(pose.t_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            x, y, z, [qw, qx, qy, qz], nan, nan, nan, nan, nan, nan,
+            self._odo_cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
+        self.status.counters["odometry_sent"] += 1
+
+    def _odometry_frame(self, pose: Pose) -> bytes:
+        """ODOMETRY for `pose`, stamped with its capture time on the clock our TIMESYNC answers
+        carry (PX4 maps it onto its own); everything after q is the same in every frame (_odo_tail)."""
+        p, q = pose.position_ned_m, pose.q_frd_to_ned
+        x, y, z = p.tolist() if type(p) is np.ndarray else (float(v) for v in p)
+        qw, qx, qy, qz = q.tolist() if type(q) is np.ndarray else (float(v) for v in q)
+        return ODOMETRY_ENCODER.frame(
+            self._conn.mav, _ODOMETRY_HEAD.pack(int(pose.t_s * 1e6), x, y, z, qw, qx, qy, qz) + self._odo_tail)
+
+    def _sent_odometry(self, frame: bytes) -> None:
+        self._port.sent_frame(0, frame)  # ODOMETRY has no target: every link's .tlog, as pymavlink's callback
         self.status.counters["odometry_sent"] += 1
 
     async def command(self, command: int, *params: float) -> int | None:

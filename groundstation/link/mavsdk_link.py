@@ -221,7 +221,15 @@ class MavsdkLink:
         st.counters["heartbeats"] += 1
 
     # ---- sending ----------------------------------------------------------------------------
-    def send(self, cmd: Command) -> bool:
+    def send(self, cmd: Command, pose: Pose | None = None) -> bool:
+        """The setpoint through MAVSDK's offboard plugin, then `pose` (if given) through
+        MAVLink Direct: two separate sends, MAVSDK has no way to put them in one datagram."""
+        sent = self._send_setpoint(cmd)
+        if pose is not None:
+            self.send_pose(pose)
+        return sent
+
+    def _send_setpoint(self, cmd: Command) -> bool:
         values = (cmd.thrust_norm, *cmd.rates_frd_rad_s)
         # the last line of defence: nothing non-finite or out of range ever reaches the autopilot
         if not all(math.isfinite(v) for v in values) or not 0.0 <= cmd.thrust_norm <= 1.0:

@@ -56,6 +56,10 @@ def test_the_report_names_the_machine_the_command_and_each_target():
     lines = run.targets(result)
     assert "≤ 0.5 ms" in lines[1] and lines[1].endswith(": met (0.450 ms)")
     assert "≤ 0.25 ms" in lines[2] and lines[2].endswith("NOT met (0.300 ms)")
+    # beside it, the flight with the daemon holding the CPUs awake, when this user may ask for that
+    polled = run.targets(dict(result, cpu_ms_per_vehicle_tick_polling=0.2, tick_p99_ms_200hz_polling=0.7))
+    assert polled[2].endswith("NOT met (0.300 ms); with [host] cpu_latency_us = 0: met (0.200 ms)")
+    assert polled[1].endswith(": met (0.450 ms); with [host] cpu_latency_us = 0: NOT met (0.700 ms)")
     assert "NOT met" in lines[3] and "N measured holding 100 Hz with p99 < 5 ms: 4" in lines[3]
     assert lines[4].endswith("met (1.200 vs 1.000 ms, 1.20×)") and "NOT" not in lines[4]
     for heading in ("## Estimator step", "## Tick latency", "## Scale", "## Tick latency with the operator's screen"):
@@ -86,9 +90,25 @@ def test_quick_json_keeps_its_keys_and_adds_the_cpu_per_vehicle_tick(tmp_path, m
     out = tmp_path / "bench.json"
     assert run.main(["--quick", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
-    for key in ("ukf_speedup", "tick_p50_ms_200hz", "tick_p99_ms_200hz", "max_vehicles_100hz", "cpu_ms_per_vehicle_tick"):
+    for key in ("ukf_speedup", "tick_p50_ms_200hz", "tick_p99_ms_200hz", "max_vehicles_100hz", "cpu_ms_per_vehicle_tick",
+                "tick_p99_ms_200hz_polling", "cpu_ms_per_vehicle_tick_polling"):
         assert key in data, key
     assert data["cpu_ms_per_vehicle_tick"] == 0.2 and data["max_vehicles_100hz"] == 32
+    assert data["cpu_ms_per_vehicle_tick_polling"] is None  # the stubbed run flew no polling flight
+
+
+def test_the_polling_flight_is_a_row_of_its_own_and_never_taken_for_the_default():
+    from bench import tick_latency
+
+    row = {"vehicles": 1, "mocap_rate_hz": 200.0, "rate_hz_mean": 200.0, "ticks": 400, "tick_p50_ms": 0.5,
+           "tick_p99_ms": 0.9, "tick_max_ms": 2.0, "cpu_percent": 20.0, "cpu_ms_per_vehicle_tick": 1.0}
+    rows = [dict(row, idle="halt", floor_ms_per_tick=0.1), dict(row, idle="poll", cpu_ms_per_vehicle_tick=0.5)]
+    assert tick_latency.row(rows, 200.0)["cpu_ms_per_vehicle_tick"] == 1.0
+    assert tick_latency.row(rows, 200.0, "poll")["cpu_ms_per_vehicle_tick"] == 0.5
+    assert tick_latency.row(rows, 100.0) is None
+    text = tick_latency.table(rows)
+    assert [line.split("|")[1].strip() for line in text.splitlines()[2:4]] == ["halt", "poll"]
+    assert "poll = the daemon holding [host] cpu_latency_us = 0" in text
 
 
 def test_a_fleet_that_cannot_be_flown_is_a_row_saying_why():
@@ -110,5 +130,5 @@ def test_the_machine_floor_answers_every_datagram_and_is_reported_beside_the_dae
     assert 0.0 < r["cpu_ms_per_datagram"] < 5.0  # per datagram, not per window
     row = {"vehicles": 1, "mocap_rate_hz": 200.0, "rate_hz_mean": 200.0, "ticks": 400, "tick_p50_ms": 0.5,
            "tick_p99_ms": 0.9, "tick_max_ms": 2.0, "cpu_percent": 20.0, "cpu_ms_per_vehicle_tick": 1.0}
-    header, _, line = tick_latency.table([dict(row, floor_ms_per_tick=0.072)]).splitlines()
+    header, _, line = tick_latency.table([dict(row, floor_ms_per_tick=0.072)]).splitlines()[:3]
     assert header.endswith("| machine floor ms") and line.split("|")[-1].strip() == "0.072"

@@ -9,6 +9,7 @@ from scipy.linalg import expm
 
 from groundstation import frames
 from groundstation.estimation import ForceEstimator, ImuSample, StockUKF, accel, kernel, model
+from groundstation.estimation.base import ErrorStateUKF
 from groundstation.estimation.kernel import N_POINTS
 from groundstation.estimation.layout import ATT, FORCE, MEASURED, N_STATE, POS, RATES, TORQUE, VEL
 from groundstation.estimation.model import drag_factors
@@ -198,11 +199,46 @@ def test_lean_quaternion_helpers_are_frames(cfg):
         q_ref = frames.quat_normalize(rng.normal(size=4))
         q = frames.quat_normalize(rng.normal(size=4))
         dtheta = rng.normal(0.0, 0.5, 3) * rng.choice([0.0, 1e-12, 1.0])
-        np.testing.assert_allclose(model.attitude_error(q_ref, q),
+        np.testing.assert_allclose(model.attitude_error_f(*q_ref, *q),
                                    frames.quat_log(frames.quat_mul(frames.quat_conj(q_ref), q)), atol=1e-14)
         np.testing.assert_allclose(model.fold_attitude(q_ref, dtheta),
                                    frames.quat_normalize(frames.quat_mul(q_ref, frames.quat_exp(dtheta))),
                                    atol=1e-15)
+        # compiled, the same functions give the same bits
+        assert kernel._attitude_error(*q_ref, *q) == model.attitude_error_f(*q_ref, *q)
+        assert kernel._fold(*q_ref, *dtheta) == model.fold_attitude_f(*q_ref, *dtheta)
+
+
+def test_the_compiled_pose_update_and_health_are_the_generic_ones(cfg):
+    """ForceEstimator's one-call pose update (measurement, update, reset) and health check against
+    ErrorStateUKF's generic path on the same filter: the update to round-off, health exactly."""
+    rng = np.random.default_rng(11)
+    fast = ForceEstimator(cfg.vehicle, cfg.estimator)
+    fast.initialize(Pose(0.0, np.array([0.1, -0.2, -1.0]), frames.quat_normalize(rng.normal(size=4))))
+    for i in range(1, 40):
+        t = 0.005 * i
+        fast.predict(t, 9.0 + rng.normal(), rng.normal(0.0, 0.3, 3))
+        pose = Pose(t, rng.normal(0.0, 0.05, 3) + [0.1, -0.2, -1.0],
+                    frames.quat_normalize(fast._q_ref + rng.normal(0.0, 0.02, 4)))
+        x0, P0, q0 = fast._x.copy(), fast._P.copy(), fast._q_ref.copy()
+        generic = ErrorStateUKF._update_pose(fast, pose)  # the base class's measurement, moments and reset
+        want = fast._x.copy(), fast._P.copy(), fast._q_ref.copy()
+        fast._x, fast._P, fast._q_ref = x0, P0, q0
+        got = fast._update_pose(pose)
+        np.testing.assert_allclose(got.innovation, generic.innovation, rtol=0.0, atol=1e-15)
+        assert got.nis == pytest.approx(generic.nis, rel=1e-12)
+        for a, b in zip((fast._x, fast._P, fast._q_ref), want):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+        assert fast._health()[0] and fast._health()[0] == ErrorStateUKF._health(fast)[0]
+        np.testing.assert_array_equal(fast._health()[1], ErrorStateUKF._health(fast)[1])
+    for broken in (lambda P: P.__setitem__((3, 3), -1e-9), lambda P: P.__setitem__((13, 13), 101.0),
+                   lambda P: P.__setitem__((0, 17), np.nan)):
+        P = fast._P.copy()
+        broken(fast._P)
+        assert not fast._health()[0] and not ErrorStateUKF._health(fast)[0]
+        fast._P = P
+    fast._x[4] = np.inf
+    assert not fast._health()[0] and not ErrorStateUKF._health(fast)[0]
 
 
 @pytest.mark.parametrize("k_dt", [0.0, 1e-9, 1e-4, 9.99e-4, 1e-3, 0.02, 0.7, 8.0])

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 
 from groundstation import flightlog
+from groundstation.host import CPU_LATENCY_DEVICE
 from groundstation.tui.backend import DaemonClient
 from procs import REPO, WEIGHED, Procs, free_udp_ports, read_truth, wait_status
 
@@ -53,15 +55,33 @@ def _fly(procs, tmp_path, *extra):
     return daemon, seen
 
 
+def _cpu_latency_target() -> int | None:
+    """The CPU wake-up latency the kernel's PM QoS holds now (µs), None if this user cannot read it."""
+    try:
+        with open(CPU_LATENCY_DEVICE, "rb") as fh:
+            return struct.unpack("=i", fh.read(4))[0]
+    except OSError:
+        return None
+
+
 def _worker_pids(tmp_path) -> dict[int, int]:
     text = (tmp_path / "daemon.err").read_text()
     return {int(k): int(pid) for k, pid in re.findall(r"worker (\d) \(pid (\d+)", text)}
 
 
 def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_others_flying(procs, tmp_path):
-    """(SIGINT landing all vehicles with exit 0 under workers: tests/fleet/test_fleet_flight.py.)"""
-    daemon, seen = _fly(procs, tmp_path)
+    """(SIGINT landing all vehicles with exit 0 under workers: tests/fleet/test_fleet_flight.py.)
+    With [host] cpu_latency_us set, the fleet's parent alone holds the CPU-latency request."""
+    before = _cpu_latency_target()
+    daemon, seen = _fly(procs, tmp_path, "--set", "host.cpu_latency_us=0")
     assert sorted(seen) == [1, 2, 3, 4]  # every vehicle's status line comes out of the one daemon
+    asked = [line for line in (tmp_path / "daemon.err").read_text().splitlines() if "cpu_latency_us" in line
+             or "CPU wake-up latency" in line]
+    assert len(asked) == 1, asked  # the parent's; the workers ask nothing
+    if "held at 0 µs" in asked[0]:
+        assert _cpu_latency_target() == 0  # the kernel has it
+    else:
+        assert "not opened" in asked[0] and before is None
     pids = _worker_pids(tmp_path)
     assert sorted(pids) == [1, 2] and len({daemon.pid, *pids.values()}) == 3
     # each worker is a daemon of its own: its own vehicles' links and flight logs
@@ -106,6 +126,7 @@ def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_oth
     daemon.send_signal(signal.SIGINT)
     daemon.communicate(timeout=60)
     assert daemon.returncode == 1  # a worker died
+    assert _cpu_latency_target() == before  # given back with the daemon
     procs.close()  # the simulator writes its truth logs out
     for k in (3, 4):  # landed by the vehicle's own offboard-loss failsafe (COM_OBL_RC_ACT = AUTO.LAND)
         truth = read_truth(tmp_path / f"truth_{k}.csv")

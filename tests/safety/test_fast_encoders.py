@@ -67,27 +67,33 @@ def test_setpoint_and_odometry_frames_are_pymavlinks(tmp_path, monkeypatch, sign
         for i in range(300):  # through a seq wrap-around
             rates = np.array([rng.uniform(-3, 3), rng.choice([0.0, -0.0, rng.uniform(-3, 3)]), rng.uniform(-1, 1)])
             thrust = rng.choice([0.0, 1.0, rng.random()])
-            assert link.send(Command(i * 0.01, thrust, rates))
-            ref.set_attitude_target_send(123456, *link.target, gs_mavlink.IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
-                                         *rates.tolist(), thrust)
             pos = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.choice([0.0, rng.uniform(-3, 0)])])
             q = np.array([rng.uniform(-1, 1) for _ in range(4)])
-            link.send_pose(Pose(i * 0.01, pos, q / np.linalg.norm(q)))
+            pose = Pose(i * 0.01, pos, q / np.linalg.norm(q))
+            if i % 2:  # the runtime's tick: both in one datagram
+                assert link.send(Command(i * 0.01, thrust, rates), pose)
+            else:
+                assert link.send(Command(i * 0.01, thrust, rates))
+                link.send_pose(pose)
+            ref.set_attitude_target_send(123456, *link.target, gs_mavlink.IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
+                                         *rates.tolist(), thrust)
             nan = math.nan
             ref.odometry_send(int(i * 0.01 * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
                               *pos.tolist(), (q / np.linalg.norm(q)).tolist(), nan, nan, nan, nan, nan, nan,
                               link._odo_cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
-        assert sent.frames == expected.frames
-        assert logged == expected.frames  # the .tlog sees exactly what went out
+        assert b"".join(sent.frames) == b"".join(expected.frames)
+        assert sent.frames[2] == expected.frames[2] + expected.frames[3]  # one write for the pair
+        assert len(sent.frames) == 150 * 2 + 150
+        assert logged == expected.frames  # the .tlog sees exactly what went out, frame by frame
         mine = link._conn.mav
         assert (mine.seq, mine.total_packets_sent, mine.total_bytes_sent) == \
                (ref.seq, ref.total_packets_sent, ref.total_bytes_sent)
         assert mine.signing.timestamp == ref.signing.timestamp
         if signed:
-            assert all(f[2] & mavlink.MAVLINK_IFLAG_SIGNED for f in sent.frames)
-        # and pymavlink's parser reads them back as the messages sent
+            assert all(f[2] & mavlink.MAVLINK_IFLAG_SIGNED for f in expected.frames)
+        # and pymavlink's parser reads a merged datagram back as the two messages sent
         parser = mavlink.MAVLink(Capture())
-        msgs = parser.parse_buffer(b"".join(sent.frames[:2])) or []
+        msgs = parser.parse_buffer(sent.frames[2]) or []
         assert [m.get_type() for m in msgs] == ["SET_ATTITUDE_TARGET", "ODOMETRY"]
         c = link.status.counters
         assert c["setpoints_sent"] == 300 and c["odometry_sent"] == 300
@@ -104,6 +110,9 @@ def test_rejected_setpoints_send_nothing(tmp_path, monkeypatch):
                               (0.5, (math.inf, 0, 0)), (0.5, (0, math.nan, 0)), (0.5, (0, 0, -math.inf))):
             assert not link.send(Command(0.0, thrust, np.array(rates, float)))
         assert sent.frames == [] and link.status.counters["rejected_setpoints"] == 6
+        # a refused setpoint does not hold back the pose that came with it
+        assert not link.send(Command(0.0, math.nan, np.zeros(3)), Pose(0.0, np.zeros(3), np.array([1.0, 0, 0, 0])))
+        assert [f[7] | f[8] << 8 for f in sent.frames] == [mavlink.MAVLINK_MSG_ID_ODOMETRY]
     finally:
         link.close()
 

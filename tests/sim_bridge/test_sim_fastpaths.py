@@ -69,7 +69,7 @@ def test_fast_decoder_reads_setpoints_and_odometry_as_pymavlink() -> None:
         rates = [_f() for _ in range(3)]
         msg = gcs.set_attitude_target_encode(i, random.randint(0, 3), random.randint(0, 1), random.choice([0, 7, 128, 135]), q, *rates, _f())
         data = bytes(msg.pack(gcs))
-        msg_id, sysid, compid, v = decoder.decode(data)
+        [(msg_id, sysid, compid, v)] = decoder.decode(data)
         ref = _parse(data)[0]
         assert (msg_id, sysid, compid) == (82, 255, 190)
         assert (v[9], v[10], v[11], v[5], v[6], v[7], v[8]) == (
@@ -77,7 +77,7 @@ def test_fast_decoder_reads_setpoints_and_odometry_as_pymavlink() -> None:
         odo = gcs.odometry_encode(i, 1, 8, _f(), _f(), _f(), [_f() for _ in range(4)], nan, nan, nan, _f(), _f(), _f(),
                                   [0.0] * 21, [nan] * 21, 0, random.choice([0, 6]), 100)
         data = bytes(odo.pack(gcs))
-        msg_id, _, _, v = decoder.decode(data)
+        [(msg_id, _, _, v)] = decoder.decode(data)
         ref = _parse(data)[0]
         assert msg_id == 331 and (v[56], (v[1], v[2], v[3]), list(v[4:8]), v[59]) == (
             ref.frame_id, (ref.x, ref.y, ref.z), ref.q, ref.estimator_type)
@@ -91,8 +91,25 @@ def test_fast_decoder_leaves_everything_else_to_pymavlink() -> None:
     bad_crc = frame[:-1] + bytes([frame[-1] ^ 1])
     signed = bytes([frame[0], frame[1], 0x01]) + frame[3:] + bytes(13)
     heartbeat = bytes(gcs.heartbeat_encode(6, 8, 0, 0, 0).pack(gcs))
-    for data in (bad_crc, frame + frame, frame[:-1], signed, heartbeat, b"", b"\xfe\x09" + frame[2:]):
+    for data in (bad_crc, frame[:-1], signed, heartbeat, b"", b"\xfe\x09" + frame[2:],
+                 frame + heartbeat, heartbeat + frame, frame + bad_crc, frame + frame[:-1], frame + b"\0"):
         assert decoder.decode(data) is None
+
+
+def test_fast_decoder_reads_every_frame_of_a_datagram_as_pymavlink() -> None:
+    """A tick's setpoint and ODOMETRY in one datagram (the ground station's pymavlink link)."""
+    decoder = FastDecoder([mavlink.MAVLink_set_attitude_target_message, mavlink.MAVLink_odometry_message])
+    gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    nan = float("nan")
+    setpoint = bytes(gcs.set_attitude_target_encode(7, 1, 1, 128, [1, 0, 0, 0], 0.1, -0.2, 0.3, 0.5).pack(gcs))
+    odometry = bytes(gcs.odometry_encode(8, 1, 8, 0.5, -1.0, -2.0, [1, 0, 0, 0], nan, nan, nan, nan, nan, nan,
+                                         [0.0] * 21, [nan] * 21, 0, 6, 100).pack(gcs))
+    frames = decoder.decode(setpoint + odometry)
+    refs = _parse(setpoint + odometry)
+    assert [f[0] for f in frames] == [82, 331] and [r.get_msgId() for r in refs] == [82, 331]
+    assert (frames[0][3][5], frames[0][3][6], frames[0][3][7], frames[0][3][8]) == (
+        refs[0].body_roll_rate, refs[0].body_pitch_rate, refs[0].body_yaw_rate, refs[0].thrust)
+    assert (frames[1][3][1], frames[1][3][2], frames[1][3][3]) == (refs[1].x, refs[1].y, refs[1].z)
 
 
 def test_quaternion_from_matrix_matches_scipy_everywhere() -> None:
