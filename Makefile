@@ -25,6 +25,7 @@ test: $(STAMP)
 # 100-150 ms (its mocap-loss failsafe fired); PX4 runs SCHED_FIFO whatever nice says.
 test-px4: $(STAMP)
 	$(if $(PX4_BUILD_DIR),,$(error test-px4: PX4_BUILD_DIR is not set (a PX4 SITL build folder: PX4-Autopilot/build/px4_sitl_default, docs/px4.md)))
+	mkdir -p logs  # pytest makes --basetemp itself, but not its parent (a fresh clone has no logs/)
 	PX4_BUILD_DIR="$(PX4_BUILD_DIR)" $(PY) -m pytest $(PX4_TESTS) -q -n 0 --basetemp=logs/tests_px4 $(ARGS)
 
 bench: $(STAMP)

@@ -25,8 +25,8 @@ from groundstation.commands import FleetCommands
 from groundstation.config import Config
 from groundstation.control_socket import ControlServer, default_path
 from groundstation.fleet import Fleet, build
-from groundstation.host import request_cpu_latency
 from groundstation.flightlog import FlightLog
+from groundstation.host import request_cpu_latency
 from groundstation.lines import LineWriter
 from groundstation.runtime import FlightError
 

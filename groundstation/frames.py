@@ -17,6 +17,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba.extending import register_jitable
+
+# The plain-float helpers below are also callable from compiled code (the estimator's kernel, the
+# position law): the same source, compiled where the caller is, Python everywhere else.
+_jitable = register_jitable(error_model="numpy")
 
 E3 = np.array([0.0, 0.0, 1.0])  # world "down" in NED; gravity acts along +E3
 GRAVITY_M_S2 = 9.80665
@@ -183,6 +188,7 @@ def mocap_to_ned(c: np.ndarray, position: np.ndarray, q_body_to_world: np.ndarra
 # Python floats: the controller calls a dozen of these per tick, and building a 3- or 4-element
 # numpy array costs more than the arithmetic (~1 µs each, against ~0.1 µs for a tuple).
 
+@_jitable
 def quat_mul_f(a: tuple, b: tuple) -> tuple[float, float, float, float]:
     """quat_mul for 4-tuples of floats."""
     aw, ax, ay, az = a
@@ -191,6 +197,7 @@ def quat_mul_f(a: tuple, b: tuple) -> tuple[float, float, float, float]:
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
+@_jitable
 def quat_exp_f(x: float, y: float, z: float) -> tuple[float, float, float, float]:
     """quat_exp for a rotation vector given as three floats."""
     angle = math.sqrt(x * x + y * y + z * z)
@@ -198,6 +205,7 @@ def quat_exp_f(x: float, y: float, z: float) -> tuple[float, float, float, float
     return (math.cos(0.5 * angle), x * scale, y * scale, z * scale)
 
 
+@_jitable
 def quat_normalize_f(q: tuple) -> tuple[float, float, float, float]:
     """quat_normalize (w >= 0) for a 4-tuple of floats."""
     w, x, y, z = q
@@ -206,6 +214,7 @@ def quat_normalize_f(q: tuple) -> tuple[float, float, float, float]:
     return (w / n, x / n, y / n, z / n)
 
 
+@_jitable
 def quat_log_f(q: tuple) -> tuple[float, float, float]:
     """quat_log for a 4-tuple of floats (normalized first, as quat_log does)."""
     w, x, y, z = quat_normalize_f(q)
@@ -215,11 +224,18 @@ def quat_log_f(q: tuple) -> tuple[float, float, float]:
     return (x * scale, y * scale, z * scale)
 
 
+@_jitable
 def rotmat_to_quat_f(m00: float, m01: float, m02: float, m10: float, m11: float, m12: float,
                      m20: float, m21: float, m22: float) -> tuple[float, float, float, float]:
     """rotmat_to_quat for a matrix given as its nine floats, row by row."""
     tr = m00 + m11 + m22
-    i = max(range(4), key=(tr, m00, m11, m22).__getitem__)
+    i, best = 0, tr  # the largest of (tr, m00, m11, m22), the first of equals (as max() picks)
+    if m00 > best:
+        i, best = 1, m00
+    if m11 > best:
+        i, best = 2, m11
+    if m22 > best:
+        i = 3
     if i == 0:
         s = 2.0 * math.sqrt(1.0 + tr)
         q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)

@@ -16,8 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from groundstation import frames
+from groundstation import frames, jitcache
 from groundstation.config import ControllerConfig
+
+jitcache.forget_if_changed(__file__, (frames.__file__,))  # _law compiles frames' float helpers in
 
 
 @dataclass(frozen=True)
@@ -85,47 +87,6 @@ def _vec(v) -> np.ndarray:
     return v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=np.float64)
 
 
-@njit(cache=True, error_model="numpy")
-def _rotmat_to_quat(m00, m01, m02, m10, m11, m12, m20, m21, m22):
-    """frames.rotmat_to_quat_f (the largest of the trace and the diagonal picks the formula, the
-    first of equals as Python's max does), normalized with w ≥ 0."""
-    tr = m00 + m11 + m22
-    i, best = 0, tr
-    if m00 > best:
-        i, best = 1, m00
-    if m11 > best:
-        i, best = 2, m11
-    if m22 > best:
-        i = 3
-    if i == 0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
-    elif i == 1:
-        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
-    elif i == 2:
-        s = 2.0 * math.sqrt(1.0 - m00 + m11 - m22)
-        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 - m00 - m11 + m22)
-        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
-    n = math.sqrt(w * w + x * x + y * y + z * z)  # frames.quat_normalize_f
-    n = -n if w / n < 0.0 else n
-    return w / n, x / n, y / n, z / n
-
-
-@njit(cache=True, error_model="numpy")
-def _quat_log(w, x, y, z):
-    """frames.quat_log_f: normalized first, then 2 atan2(|v|, w) v/|v|."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    n = -n if w / n < 0.0 else n
-    w, x, y, z = w / n, x / n, y / n, z / n
-    w = min(max(w, -1.0), 1.0)
-    s = math.sqrt(x * x + y * y + z * z)
-    scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
-    return x * scale, y * scale, z * scale
-
-
 # The law of PositionController.update, compiled: the formulas of the numpy forms below
 # (attitude_from_thrust_axis, attitude_rates, tilt_rate_feedforward) in floats, in the same order
 # (tests/control/test_position.py holds the two together). In Python on floats it was ~15 µs a
@@ -170,13 +131,8 @@ def _law(p, v, q, rp, rv, ra, jerk, force, torque_rate, yaw, yaw_rate, mass, gai
     n = math.sqrt(yx * yx + yy * yy + yz * yz)
     yx, yy, yz = yx / n, yy / n, yz / n
     xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # x = y × z
-    dw, dx, dy, dz = _rotmat_to_quat(xx, yx, zx, xy, yy, zy, xz, yz, zz)
-    # q* ⊗ q_des and its log (attitude_rates)
-    ew = w * dw + x * dx + y * dy + z * dz
-    ex = w * dx - x * dw - y * dz + z * dy
-    ey = w * dy + x * dz - y * dw - z * dx
-    ez = w * dz - x * dy + y * dx - z * dw
-    ex, ey, ez = _quat_log(ew, ex, ey, ez)
+    q_des = frames.rotmat_to_quat_f(xx, yx, zx, xy, yy, zy, xz, yz, zz)
+    ex, ey, ez = frames.quat_log_f(frames.quat_mul_f((w, -x, -y, -z), q_des))  # attitude_rates
     wx, wy, wz = gains[3] * ex, gains[4] * ey, gains[5] * ez
     if feedforward:  # a turning yaw reference: its rate (world down ≈ body z near hover)
         wz += yaw_rate
@@ -192,6 +148,7 @@ def _law(p, v, q, rp, rv, ra, jerk, force, torque_rate, yaw, yaw_rate, mass, gai
         wx, wy, wz = wx - torque_rate[0], wy - torque_rate[1], wz - torque_rate[2]
     mx, my, mz = gains[6], gains[7], gains[8]
     return thrust, min(max(wx, -mx), mx), min(max(wy, -my), my), min(max(wz, -mz), mz), tilt
+
 
 
 def attitude_from_thrust_axis(z_body_ned: np.ndarray, yaw_rad: float) -> np.ndarray:

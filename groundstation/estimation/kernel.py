@@ -27,9 +27,11 @@ import math
 import numpy as np
 from numba import njit
 
-from groundstation import frames
+from groundstation import frames, jitcache
 from groundstation.estimation import model
 from groundstation.frames import GRAVITY_M_S2
+
+jitcache.forget_if_changed(__file__, (frames.__file__, model.__file__))  # the float helpers compiled in below
 
 N = 18
 N_POINTS = 2 * N + 1
@@ -46,20 +48,11 @@ def pack_params(params) -> np.ndarray:
 _qmul = njit(**_JIT)(frames.quat_mul_f)  # (w, x, y, z) tuples
 _qexp = njit(**_JIT)(frames.quat_exp_f)
 _qnormalize = njit(**_JIT)(frames.quat_normalize_f)
+_qlog = njit(**_JIT)(frames.quat_log_f)
 _lag = njit(**_JIT)(model.lag_factors)
 _drag_step = njit(**_JIT)(model.drag_step)
 _fold = njit(**_JIT)(model.fold_attitude_f)
 _attitude_error = njit(**_JIT)(model.attitude_error_f)
-
-
-@njit(**_JIT)
-def _qlog(q):
-    """frames.quat_log_f (which calls quat_normalize_f, a Python function numba cannot follow)."""
-    w, x, y, z = _qnormalize(q)
-    w = min(max(w, -1.0), 1.0)
-    s = math.sqrt(x * x + y * y + z * z)
-    scale = 2.0 / w if s < 1e-8 else 2.0 * math.atan2(s, w) / s
-    return x * scale, y * scale, z * scale
 
 
 # ---- the process model ---------------------------------------------------------------------

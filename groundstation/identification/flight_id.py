@@ -19,7 +19,6 @@ quantity the move did not excite is reported as such, never guessed.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -469,13 +469,10 @@ class MavlinkLink:
             sysid, compid = self.target
             frame = SETPOINT_ENCODER.frame(conn.mav, _SETPOINT_PAYLOAD.pack(
                 self._boot_ms(), 1.0, 0.0, 0.0, 0.0, p, q, r, thrust, sysid, compid, IGNORE_ATTITUDE))
-            if pose is None:
-                conn.write(frame)
-            else:
-                odometry = self._odometry_frame(pose)
-                conn.write(frame + odometry)
+            odometry = b"" if pose is None else self._odometry_frame(pose)
+            conn.write(frame + odometry)
             self._port.sent_frame(sysid, frame)
-            if pose is not None:
+            if odometry:
                 self._sent_odometry(odometry)
         else:
             self._conn.mav.set_attitude_target_send(
