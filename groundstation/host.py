@@ -21,9 +21,8 @@ CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 class CpuLatencyRequest:
     """A held PM QoS CPU-latency request (an open /dev/cpu_dma_latency)."""
 
-    def __init__(self, fd: int, latency_us: int):
+    def __init__(self, fd: int):
         self._fd: int | None = fd
-        self.latency_us = latency_us
 
     @property
     def held(self) -> bool:
@@ -54,4 +53,4 @@ def request_cpu_latency(latency_us: int, device: str = CPU_LATENCY_DEVICE) -> tu
         os.close(fd)
         return None, f"[host] cpu_latency_us = {latency_us}: {device} refused it ({exc.strerror}); the CPUs keep their idle states"
     what = "idle CPUs poll instead of halting" if latency_us == 0 else f"no idle state slower than {latency_us} µs to leave"
-    return CpuLatencyRequest(fd, latency_us), f"CPU wake-up latency held at {latency_us} µs while flying ({what})"
+    return CpuLatencyRequest(fd), f"CPU wake-up latency held at {latency_us} µs while flying ({what})"

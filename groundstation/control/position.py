@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 from groundstation import frames, jitcache
 from groundstation.config import ControllerConfig
@@ -87,6 +88,19 @@ def _vec(v) -> np.ndarray:
     return v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=np.float64)
 
 
+@register_jitable
+def _thrust_axis_frame(zx, zy, zz, yaw_rad):
+    """The rotation body FRD → world NED (its nine entries row by row) whose body z axis is the unit
+    (zx, zy, zz) and whose heading is yaw_rad (plain floats: numpy's cross and norm cost ~20 µs each
+    on 3-vectors; callable from _law, compiled)."""
+    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)  # the course x axis (cx, cy, 0)
+    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx  # y = z × x_course
+    n = math.sqrt(yx * yx + yy * yy + yz * yz)
+    yx, yy, yz = yx / n, yy / n, yz / n
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # x = y × z
+    return xx, yx, zx, xy, yy, zy, xz, yz, zz
+
+
 # The law of PositionController.update, compiled: the formulas of the numpy forms below
 # (attitude_from_thrust_axis, attitude_rates, tilt_rate_feedforward) in floats, in the same order
 # (tests/control/test_position.py holds the two together). In Python on floats it was ~15 µs a
@@ -124,14 +138,8 @@ def _law(p, v, q, rp, rv, ra, jerk, force, torque_rate, yaw, yaw_rate, mass, gai
     zbx, zby, zbz = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)  # frames.body_z_ned
     thrust = max(nx * zbx + ny * zby + nz * zbz, 0.0)
     norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-    # the desired attitude: body z along the axis, heading yaw (attitude_from_thrust_axis)
     zx, zy, zz = nx / norm, ny / norm, nz / norm
-    cx, cy = math.cos(yaw), math.sin(yaw)  # the course x axis (cx, cy, 0)
-    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx  # y = z × x_course
-    n = math.sqrt(yx * yx + yy * yy + yz * yz)
-    yx, yy, yz = yx / n, yy / n, yz / n
-    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # x = y × z
-    q_des = frames.rotmat_to_quat_f(xx, yx, zx, xy, yy, zy, xz, yz, zz)
+    q_des = frames.rotmat_to_quat_f(*_thrust_axis_frame(zx, zy, zz, yaw))  # attitude_from_thrust_axis
     ex, ey, ez = frames.quat_log_f(frames.quat_mul_f((w, -x, -y, -z), q_des))  # attitude_rates
     wx, wy, wz = gains[3] * ex, gains[4] * ey, gains[5] * ez
     if feedforward:  # a turning yaw reference: its rate (world down ≈ body z near hover)
@@ -153,14 +161,8 @@ def _law(p, v, q, rp, rv, ra, jerk, force, torque_rate, yaw, yaw_rate, mass, gai
 
 def attitude_from_thrust_axis(z_body_ned: np.ndarray, yaw_rad: float) -> np.ndarray:
     """The attitude whose body z axis is `z_body_ned` (unit, NED) with heading `yaw_rad`."""
-    # plain floats: numpy's cross and norm cost ~20 µs each on 3-vectors, this whole function less
     zx, zy, zz = (float(v) for v in z_body_ned)
-    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)  # the course x axis (cx, cy, 0)
-    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx  # y = z × x_course
-    n = math.sqrt(yx * yx + yy * yy + yz * yz)
-    yx, yy, yz = yx / n, yy / n, yz / n
-    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # x = y × z
-    return frames.rotmat_to_quat(np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]]))
+    return frames.rotmat_to_quat(np.array(_thrust_axis_frame(zx, zy, zz, float(yaw_rad))).reshape(3, 3))
 
 
 def tilt_rate_feedforward(q: np.ndarray, axis_ned: np.ndarray, jerk_ned_m_s3: np.ndarray) -> np.ndarray:

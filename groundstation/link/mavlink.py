@@ -488,9 +488,7 @@ class MavlinkLink:
             self._conn.write(frame)
             self._sent_odometry(frame)
             return
-        p, q = pose.position_ned_m, pose.q_frd_to_ned
-        x, y, z = p.tolist() if type(p) is np.ndarray else (float(v) for v in p)
-        qw, qx, qy, qz = q.tolist() if type(q) is np.ndarray else (float(v) for v in q)
+        x, y, z, qw, qx, qy, qz = _pose_floats(pose)
         nan = math.nan
         self._conn.mav.odometry_send(
             int(pose.t_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
@@ -501,11 +499,8 @@ class MavlinkLink:
     def _odometry_frame(self, pose: Pose) -> bytes:
         """ODOMETRY for `pose`, stamped with its capture time on the clock our TIMESYNC answers
         carry (PX4 maps it onto its own); everything after q is the same in every frame (_odo_tail)."""
-        p, q = pose.position_ned_m, pose.q_frd_to_ned
-        x, y, z = p.tolist() if type(p) is np.ndarray else (float(v) for v in p)
-        qw, qx, qy, qz = q.tolist() if type(q) is np.ndarray else (float(v) for v in q)
         return ODOMETRY_ENCODER.frame(
-            self._conn.mav, _ODOMETRY_HEAD.pack(int(pose.t_s * 1e6), x, y, z, qw, qx, qy, qz) + self._odo_tail)
+            self._conn.mav, _ODOMETRY_HEAD.pack(int(pose.t_s * 1e6), *_pose_floats(pose)) + self._odo_tail)
 
     def _sent_odometry(self, frame: bytes) -> None:
         self._port.sent_frame(0, frame)  # ODOMETRY has no target: every link's .tlog, as pymavlink's callback
@@ -577,6 +572,13 @@ class MavlinkLink:
             finally:
                 self._params.pop(name, None)
         return False
+
+
+def _pose_floats(pose: Pose) -> tuple[float, ...]:
+    """x, y, z (NED m), qw, qx, qy, qz (FRD → NED) of a pose, as Python floats."""
+    p, q = pose.position_ned_m, pose.q_frd_to_ned
+    return (*(p.tolist() if type(p) is np.ndarray else (float(v) for v in p)),
+            *(q.tolist() if type(q) is np.ndarray else (float(v) for v in q)))
 
 
 def _odometry_tail(pose_covariance) -> bytes:
