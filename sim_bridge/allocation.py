@@ -22,21 +22,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-MINIMUM_YAW_MARGIN = 0.15  # ControlAllocationSequentialDesaturation.hpp
-WEAK_EFFECTIVENESS = 0.2  # an actuator this weak in a direction is not used to desaturate it
-FLT_EPSILON = 1.1920929e-07
-_NONE_SATURATED = (False, False, False)
-
-
-def thrust_model_signal(rel_thrust: float, factor: float) -> float:
-    """The motor signal s with factor s^2 + (1 - factor) s = rel_thrust (PX4's THR_MDL_FAC inverse)."""
-    if not (FLT_EPSILON < factor <= 1.0) or -FLT_EPSILON <= rel_thrust <= FLT_EPSILON:
-        return rel_thrust
-    b = 1.0 - factor
-    half_b_over_a = b / (2.0 * factor)
-    if rel_thrust > 0.0:
-        return -half_b_over_a + math.sqrt(half_b_over_a * half_b_over_a + rel_thrust / factor)
-    return half_b_over_a - math.sqrt(half_b_over_a * half_b_over_a - rel_thrust / factor)
+from sim_bridge import kernel
+from sim_bridge.kernel import FLT_EPSILON, thrust_model_signal  # noqa: F401  (compiled in there; callable here)
 
 
 def effectiveness_matrix(rotor_x_m: Sequence[float], rotor_y_m: Sequence[float], rotor_km: Sequence[float]) -> np.ndarray:
@@ -88,78 +75,20 @@ class ControlAllocator:
         if singular[-1] < 1e-3 * singular[0]:
             raise ValueError("the rotors cannot make roll, pitch and yaw torque and thrust independently")
         mix, scale = normalized_mix(b, normalize_rpy)
-        self._roll = tuple(float(v) for v in mix[:, 0])
-        self._pitch = tuple(float(v) for v in mix[:, 1])
-        self._yaw = tuple(float(v) for v in mix[:, 2])
-        self._thrust_z = tuple(float(v) for v in mix[:, 5])  # PX4's thrust z is -thrust: these are < 0
-        self._effectiveness = b
-        self._scale = scale
-        self.saturated_positive = self.saturated_negative = _NONE_SATURATED
+        # the mix's roll, pitch, yaw and thrust z columns (PX4's thrust z is -thrust: those are < 0),
+        # the effectiveness row by row and the scales, for the kernel's allocate
+        self._c = np.concatenate((mix[:, 0], mix[:, 1], mix[:, 2], mix[:, 5], b.ravel(), scale)).astype(float)
+        self._x = np.zeros(kernel.ALLOC_SIZE)  # the saturation flags, positive then negative
+
+    @property
+    def saturated_positive(self) -> tuple[bool, bool, bool]:
+        """Per torque axis: more of it could not be had (control_allocator_status)."""
+        return tuple(bool(v) for v in self._x[kernel.A_SAT_POS:kernel.A_SAT_POS + 3])
+
+    @property
+    def saturated_negative(self) -> tuple[bool, bool, bool]:
+        return tuple(bool(v) for v in self._x[kernel.A_SAT_NEG:kernel.A_SAT_NEG + 3])
 
     def allocate(self, roll: float, pitch: float, yaw: float, thrust: float) -> list[float]:
         """The four rotors' normalized thrust in [0, 1]; sets the saturation flags per torque axis."""
-        tz = -thrust
-        r0, r1, r2, r3 = self._roll
-        p0, p1, p2, p3 = self._pitch
-        y0, y1, y2, y3 = self._yaw
-        t0, t1, t2, t3 = self._thrust_z
-        u0 = r0 * roll + p0 * pitch + t0 * tz
-        u1 = r1 * roll + p1 * pitch + t1 * tz
-        u2 = r2 * roll + p2 * pitch + t2 * tz
-        u3 = r3 * roll + p3 * pitch + t3 * tz
-        v0, v1, v2, v3 = u0 + y0 * yaw, u1 + y1 * yaw, u2 + y2 * yaw, u3 + y3 * yaw
-        if (0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0
-                and 0.0 <= v0 <= 1.0 and 0.0 <= v1 <= 1.0 and 0.0 <= v2 <= 1.0 and 0.0 <= v3 <= 1.0):  # fmt: skip
-            # Nothing saturates: every desaturation gain below would be zero.
-            self.saturated_positive = self.saturated_negative = _NONE_SATURATED
-            return [v0, v1, v2, v3]
-        act = [u0, u1, u2, u3]
-        mr, mp, my, mt = self._roll, self._pitch, self._yaw, self._thrust_z
-        _desaturate(act, mt, 1.0, increase_only=True)
-        _desaturate(act, mr, 1.0)
-        _desaturate(act, mp, 1.0)
-        for i in range(4):
-            act[i] += my[i] * yaw
-        _desaturate(act, my, 1.0 + MINIMUM_YAW_MARGIN)
-        _desaturate(act, mt, 1.0, increase_only=True)
-        act = [min(max(u, 0.0), 1.0) for u in act]
-        self._saturation((roll, pitch, yaw, 0.0, 0.0, tz), act)
-        return act
-
-    def _saturation(self, control: tuple[float, ...], act: list[float]) -> None:
-        """What the rotors could not give, per torque axis (ControlAllocator's status)."""
-        allocated = (self._effectiveness @ np.array(act)) * self._scale
-        missing = [control[i] - float(allocated[i]) for i in range(3)]
-        if missing[0] ** 2 + missing[1] ** 2 + missing[2] ** 2 < 1e-6:  # torque_setpoint_achieved
-            self.saturated_positive = self.saturated_negative = _NONE_SATURATED
-            return
-        self.saturated_positive = tuple(m > FLT_EPSILON for m in missing)
-        self.saturated_negative = tuple(m < -FLT_EPSILON for m in missing)
-
-
-def _desaturate(act: list[float], direction: Sequence[float], act_max: float, increase_only: bool = False) -> None:
-    """Move `act` along `direction` to bring it inside [0, act_max], twice (the second time half)."""
-    gain = _desaturation_gain(act, direction, act_max)
-    if increase_only and gain < 0.0:
-        return
-    for i in range(4):
-        act[i] += gain * direction[i]
-    gain = 0.5 * _desaturation_gain(act, direction, act_max)
-    for i in range(4):
-        act[i] += gain * direction[i]
-
-
-def _desaturation_gain(act: list[float], direction: Sequence[float], act_max: float) -> float:
-    k_min = k_max = 0.0
-    for i in range(4):
-        d = direction[i]
-        if abs(d) < WEAK_EFFECTIVENESS:
-            continue
-        u = act[i]
-        if u < 0.0:
-            k = -u / d
-            k_min, k_max = min(k_min, k), max(k_max, k)
-        if u > act_max:
-            k = (act_max - u) / d
-            k_min, k_max = min(k_min, k), max(k_max, k)
-    return k_min + k_max
+        return list(kernel.allocate(self._x, self._c, float(roll), float(pitch), float(yaw), float(thrust)))

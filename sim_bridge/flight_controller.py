@@ -21,7 +21,10 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 
-from sim_bridge.allocation import ControlAllocator, thrust_model_signal
+import numpy as np
+
+from sim_bridge import kernel
+from sim_bridge.allocation import ControlAllocator
 from sim_bridge.dynamics import Quadrotor, hover_signal
 from sim_bridge.params import SimConfig, SimConfigError
 from sim_bridge.rate_control import AngularVelocityFilter, RateController
@@ -48,7 +51,9 @@ def true_hover_thrust_norm(config: SimConfig) -> float:
 class FlightController:
     """PX4's rate loop, control allocation and thrust model, from the PX4 parameters `px4`.
 
-    Raises SimConfigError for parameters it cannot fly with (a rotor geometry without authority).
+    Its parts' constants and states are slices of two float64 arrays, `_c` and `_x`, which the
+    compiled rate loop (sim_bridge.kernel) takes whole. Raises SimConfigError for parameters it
+    cannot fly with (a rotor geometry without authority).
     """
 
     def __init__(
@@ -64,7 +69,7 @@ class FlightController:
             # A parameter changed in flight: PX4 updates gains, it does not restart the loop.
             self.rate_control.carry_state_from(previous.rate_control)
             if previous._filter_params == self._filter_params:
-                self.gyro_filter = previous.gyro_filter
+                self.gyro_filter._x[:] = previous.gyro_filter._x
         try:
             self.allocator = ControlAllocator(
                 [px4[f"CA_ROTOR{i}_PX"] for i in range(4)],
@@ -74,6 +79,13 @@ class FlightController:
         except ValueError as e:
             raise SimConfigError(f"[px4] CA_ROTOR*: {e}") from None
         self.thrust_model_factor = float(px4["THR_MDL_FAC"])
+        parts = (self.gyro_filter, self.rate_control, self.allocator)
+        self._c = np.concatenate([p._c for p in parts] + [[self.thrust_model_factor]])
+        self._x = np.concatenate([p._x for p in parts])
+        assert self._c.shape == (kernel.FC_CONSTANTS,) and self._x.shape == (kernel.FC_SIZE,)
+        for part, c0, x0 in zip(parts, (kernel.FC_FILTER, kernel.FC_RATE, kernel.FC_ALLOC), (kernel.FS_FILTER, kernel.FS_RATE, kernel.FS_ALLOC)):
+            part._c = self._c[c0:c0 + part._c.shape[0]]
+            part._x = self._x[x0:x0 + part._x.shape[0]]
 
     def update(
         self,
@@ -86,18 +98,11 @@ class FlightController:
         """One gyro sample (raw, FRD rad/s, dt_s after the last) -> the four ESC signals in PX4's
         motor order; None when the rate setpoint is None (disarmed: PX4 stops the motors and resets
         the integrator)."""
-        rates, accel = self.gyro_filter.update(gyro_frd_rad_s, dt_s)
-        rc = self.rate_control
-        if rate_sp_frd_rad_s is None:
-            rc.reset_integral()
-            return None
-        alloc = self.allocator
-        rc.saturated_positive, rc.saturated_negative = alloc.saturated_positive, alloc.saturated_negative
-        sp = (rate_sp_frd_rad_s[0], rate_sp_frd_rad_s[1], rate_sp_frd_rad_s[2])
-        roll, pitch, yaw = rc.update(rates, accel, sp, dt_s, landed)
-        thrusts = alloc.allocate(roll, pitch, yaw, thrust_norm)
-        k = self.thrust_model_factor
-        return thrusts if k == 0.0 else [thrust_model_signal(u, k) for u in thrusts]
+        g0, g1, g2 = gyro_frd_rad_s
+        sp = (0.0, 0.0, 0.0) if rate_sp_frd_rad_s is None else rate_sp_frd_rad_s
+        on, *signals = kernel.fc_update(self._x, self._c, float(g0), float(g1), float(g2), float(dt_s), float(thrust_norm),
+                                        float(sp[0]), float(sp[1]), float(sp[2]), rate_sp_frd_rad_s is not None, bool(landed))
+        return signals if on else None
 
 
 class Multicopter:
@@ -105,17 +110,39 @@ class Multicopter:
 
     `set_setpoint(thrust_norm, rate_sp_frd_rad_s, landed)` is what PX4's rate loop gets (rates
     None: disarmed); `step()` advances one physics step. `quad`, `imu` and `controller` are the parts.
+    The gyro schedule and the setpoint are the float64 array `_m` the compiled step reads.
     """
 
     def __init__(self, config: SimConfig, px4: Mapping[str, float] | None = None, **quad_kwargs) -> None:
         self.quad = Quadrotor(config.vehicle, **quad_kwargs)
         self.imu = Imu(config.imu, config.vehicle.rotor_max_speed_rad_s)
-        self.thrust_norm = 0.0
-        self.rate_sp_frd_rad_s: tuple[float, float, float] | None = None
-        self.landed = True
-        self.gyro_frd_rad_s = (0.0, 0.0, 0.0)  # the last raw sample the rate loop read
+        self._m = np.zeros(kernel.MC_SIZE)
+        self._m[kernel.MC_LANDED] = 1.0
         self.controller: FlightController | None = None
         self.configure(dataclasses.asdict(config.px4) if px4 is None else px4)
+
+    @property
+    def thrust_norm(self) -> float:
+        return float(self._m[kernel.MC_THRUST])
+
+    @property
+    def rate_sp_frd_rad_s(self) -> tuple[float, float, float] | None:
+        m = self._m
+        return tuple(m[kernel.MC_RATE_SP:kernel.MC_RATE_SP + 3].tolist()) if m[kernel.MC_ARMED] else None
+
+    @property
+    def landed(self) -> bool:
+        return bool(self._m[kernel.MC_LANDED])
+
+    @landed.setter
+    def landed(self, value: bool) -> None:
+        self._m[kernel.MC_LANDED] = 1.0 if value else 0.0
+
+    @property
+    def gyro_frd_rad_s(self) -> tuple[float, float, float]:
+        """The last raw sample the rate loop read."""
+        g0, g1, g2 = self._m[kernel.MC_GYRO:kernel.MC_GYRO + 3].tolist()
+        return g0, g1, g2
 
     def configure(self, px4: Mapping[str, float]) -> None:
         """(Re)build the firmware from PX4 parameters; SimConfigError (and nothing changed) if it
@@ -125,34 +152,32 @@ class Multicopter:
         controller = FlightController(px4, previous, max_rate_hz=self.quad.params.physics_rate_hz)
         self.controller = controller
         if previous is None or previous.rate_hz != controller.rate_hz:
-            self._period_s = 1.0 / controller.rate_hz
-            self._index = math.ceil(self.quad.t_s * controller.rate_hz - 1e-9)  # from now on: no step uncommanded
-            self._next_sample_s = self._index * self._period_s
-            self._last_sample_s: float | None = None
+            m = self._m
+            m[kernel.MC_PERIOD] = period_s = 1.0 / controller.rate_hz
+            index = math.ceil(self.quad.t_s * controller.rate_hz - 1e-9)  # from now on: no step uncommanded
+            m[kernel.MC_INDEX] = index
+            m[kernel.MC_NEXT_SAMPLE] = index * period_s
+            m[kernel.MC_LAST_SAMPLE] = math.nan
 
     def set_setpoint(self, thrust_norm: float, rate_sp_frd_rad_s: Sequence[float] | None, landed: bool = False) -> None:
         """Collective thrust 0..1 and body rates (FRD, rad/s; None: disarmed); `landed` freezes the
         rate integrator (PX4: landed or maybe landed)."""
-        self.thrust_norm = min(max(float(thrust_norm), 0.0), 1.0)
-        self.rate_sp_frd_rad_s = None if rate_sp_frd_rad_s is None else tuple(float(v) for v in rate_sp_frd_rad_s)
-        self.landed = landed
+        m = self._m
+        m[kernel.MC_THRUST] = min(max(float(thrust_norm), 0.0), 1.0)
+        if rate_sp_frd_rad_s is None:
+            m[kernel.MC_ARMED] = 0.0
+        else:
+            m[kernel.MC_ARMED] = 1.0
+            m[kernel.MC_RATE_SP:kernel.MC_RATE_SP + 3] = [float(v) for v in rate_sp_frd_rad_s]
+        m[kernel.MC_LANDED] = 1.0 if landed else 0.0
 
     def step(self) -> None:
-        quad = self.quad
-        t_s = quad.t_s
-        if t_s + 1e-9 >= self._next_sample_s:
-            last_s = self._last_sample_s
-            dt_s = self._period_s if last_s is None else t_s - last_s
-            self._last_sample_s = t_s
-            self._index += 1
-            self._next_sample_s = self._index * self._period_s
-            w0, w1, w2, w3 = quad._rotor
-            mean_speed = 0.25 * (w0 + w1 + w2 + w3)
-            gyro = self.imu.read_gyro(quad._w, quad.rotor_angle_rad, mean_speed, dt_s)
-            self.gyro_frd_rad_s = gyro
-            signals = self.controller.update(gyro, dt_s, self.thrust_norm, self.rate_sp_frd_rad_s, self.landed)
-            quad.set_motor_commands(signals)
-        quad.step()
+        gyro = self.imu.gyro.normals
+        gyro.refill()
+        controller, quad = self.controller, self.quad
+        kernel.multicopter_step(quad._q, quad._qc, self._m, controller._c, controller._x, self.imu.gyro_constants, gyro.block, gyro.at)
+        if quad._q[kernel.EVENTS]:
+            quad.finish_step()
 
     def advance(self, dt_s: float) -> int:
         """Run the whole physics steps that fit into dt_s (see Quadrotor.advance); return the count."""

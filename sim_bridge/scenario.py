@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from sim_bridge.kernel import LIFTOFF_ALTITUDE_M
+
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 TIME_REFERENCES = ("takeoff", "start")
-LIFTOFF_ALTITUDE_M = 0.05
 
 
 class ScenarioError(ValueError):

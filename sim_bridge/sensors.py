@@ -7,8 +7,8 @@ whose rotors shake them once per revolution. A sample stands for the average ove
 1 kHz sample is noisier than a 50 Hz one, as PX4's integrated IMU data is. `Magnetometer` (gauss)
 and `Barometer` (hPa, the ISA troposphere) complete what PX4's HIL_SENSOR carries (sim_bridge.hil).
 
-Pure and clock-injected; noise comes from numpy's generator in blocks, on plain floats, because the
-rate controller samples the gyro at hundreds of Hz for every simulated vehicle.
+Pure and clock-injected; noise comes from numpy's generator in blocks, because the rate controller
+samples the gyro at hundreds of Hz for every simulated vehicle (compiled: sim_bridge.kernel).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from sim_bridge.kernel import reading_f, vibration_f
 from sim_bridge.params import BaroParams, ImuParams, MagParams
 
 NOISE_BLOCK = 3 * 512
@@ -28,21 +29,26 @@ class NormalStream:
 
     Each sensor has its own stream (seed, key), so how often one is read never changes another's
     noise: the gyro the rate controller flies on is the same whatever the telemetry streams.
+    The compiled rate loop reads the block (`block`, at index `at[0]`) itself; `refill()` when used up.
     """
 
     def __init__(self, seed: int, key: int) -> None:
         self._rng = np.random.default_rng([seed, key])
-        self._block: list[float] = []
-        self._index = 0
+        self.block = np.zeros(0)
+        self.at = np.zeros(1, dtype=np.int64)
+
+    def refill(self) -> None:
+        """A new block if fewer than three numbers are left (the block's size is a multiple of 3)."""
+        if self.at[0] + 3 > self.block.shape[0]:
+            self.block = self._rng.standard_normal(NOISE_BLOCK)
+            self.at[0] = 0
 
     def three(self) -> tuple[float, float, float]:
-        i = self._index
-        if i + 3 > len(self._block):
-            self._block = self._rng.standard_normal(NOISE_BLOCK).tolist()
-            i = 0
-        self._index = i + 3
-        z = self._block
-        return z[i], z[i + 1], z[i + 2]
+        self.refill()
+        i = int(self.at[0])
+        self.at[0] = i + 3
+        n0, n1, n2 = self.block[i:i + 3].tolist()
+        return n0, n1, n2
 
 
 class Triad:
@@ -51,17 +57,16 @@ class Triad:
     def __init__(self, bias: Sequence[float], noise_density_per_sqrt_hz: float, normals: NormalStream) -> None:
         self.bias = (float(bias[0]), float(bias[1]), float(bias[2]))
         self.noise_density = float(noise_density_per_sqrt_hz)
-        self._normals = normals
+        self.normals = normals
 
     def measure(
         self, x: float, y: float, z: float, dt_s: float, disturbance: tuple[float, float, float] = (0.0, 0.0, 0.0)
     ) -> tuple[float, float, float]:
         """One reading of the true (x, y, z), averaged over dt_s seconds."""
-        sigma = self.noise_density / math.sqrt(dt_s)
-        n0, n1, n2 = self._normals.three()
+        n0, n1, n2 = self.normals.three()
         bx, by, bz = self.bias
         d0, d1, d2 = disturbance
-        return x + bx + sigma * n0 + d0, y + by + sigma * n1 + d1, z + bz + sigma * n2 + d2
+        return reading_f(x, y, z, bx, by, bz, self.noise_density, dt_s, n0, n1, n2, d0, d1, d2)
 
 
 class Imu:
@@ -71,9 +76,11 @@ class Imu:
     the rotors' mean angle, z at twice the rate: the blade pass of two-bladed props), with the
     configured amplitudes at full speed scaled by (speed / max speed)^2, as an imbalance force is.
     A sample is the average over its interval, the vibration's too (PX4's VehicleIMU integrates the
-    sensor over IMU_INTEG_RATE's 5 ms before HIGHRES_IMU carries it): what is left of a tone faster
-    than the interval is aliased, as a real IMU's is.
+    sensor over IMU_INTEG_RATE's 5 ms before HIGHRES_IMU carries it; its rate loop's gyro is low-pass
+    filtered, of which the average over the loop's period is the simplest form): what is left of a
+    tone faster than the interval is aliased, as a real IMU's is (sim_bridge.kernel.vibration_f).
     The rotor angle and mean speed come from the rigid body (Quadrotor.rotor_angle_rad).
+    `gyro_constants` is the gyro for the compiled rate loop, which reads it on its own.
     """
 
     def __init__(self, params: ImuParams, max_rotor_speed_rad_s: float) -> None:
@@ -81,22 +88,8 @@ class Imu:
         self.gyro = Triad(params.gyro_bias_rad_s, params.gyro_noise_rad_s_per_sqrt_hz, NormalStream(params.seed, 0))
         self.accel = Triad(params.accel_bias_m_s2, params.accel_noise_m_s2_per_sqrt_hz, NormalStream(params.seed, 1))
         self._inv_max_speed2 = 1.0 / max_rotor_speed_rad_s**2
-
-    def _shake(self, amplitude: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float,
-               dt_s: float) -> tuple[float, float, float]:
-        """The vibration averaged over the sample's interval dt_s, the rotors having turned at their
-        speed through it: a once-per-revolution tone averaged over a window of angle φ = ω·dt is
-        sinc(φ/2) of its amplitude at the window's middle angle. PX4's HIGHRES_IMU carries the
-        accelerometer integrated over IMU_INTEG_RATE's period (VehicleIMU); its rate loop's gyro is
-        low-pass filtered, of which the average over the loop's period is the simplest form."""
-        level = rotor_speed_rad_s * rotor_speed_rad_s * self._inv_max_speed2
-        half = 0.5 * rotor_speed_rad_s * dt_s  # half the angle turned through the interval
-        middle = rotor_angle_rad - half
-        once = level * _sinc(half)  # the once-per-revolution tone's share; z's blade pass turns twice as far
-        return (
-            amplitude[0] * once * math.sin(middle),
-            amplitude[1] * once * math.cos(middle),
-            amplitude[2] * level * _sinc(2.0 * half) * math.sin(2.0 * middle),
+        self.gyro_constants = np.array(
+            (*self.gyro.bias, self.gyro.noise_density, *(float(v) for v in params.gyro_vibration_rad_s), self._inv_max_speed2)
         )
 
     def read_gyro(
@@ -104,20 +97,18 @@ class Imu:
     ) -> tuple[float, float, float]:
         """The gyro's body rates (FRD, rad/s), averaged over dt_s, with the rotors at their mean
         angle and speed (rad, rad/s)."""
-        shake = self._shake(self.params.gyro_vibration_rad_s, rotor_angle_rad, rotor_speed_rad_s, dt_s)
+        a = self.params.gyro_vibration_rad_s
+        shake = vibration_f(a[0], a[1], a[2], self._inv_max_speed2, rotor_angle_rad, rotor_speed_rad_s, dt_s)
         return self.gyro.measure(rate_frd_rad_s[0], rate_frd_rad_s[1], rate_frd_rad_s[2], dt_s, shake)
 
     def read_accel(
         self, specific_force_frd_m_s2: Sequence[float], rotor_angle_rad: float, rotor_speed_rad_s: float, dt_s: float
     ) -> tuple[float, float, float]:
         """The accelerometer's specific force (FRD, m/s^2; -g along z at rest), averaged over dt_s."""
-        shake = self._shake(self.params.accel_vibration_m_s2, rotor_angle_rad, rotor_speed_rad_s, dt_s)
+        a = self.params.accel_vibration_m_s2
+        shake = vibration_f(a[0], a[1], a[2], self._inv_max_speed2, rotor_angle_rad, rotor_speed_rad_s, dt_s)
         f = specific_force_frd_m_s2
         return self.accel.measure(f[0], f[1], f[2], dt_s, shake)
-
-
-def _sinc(x: float) -> float:
-    return math.sin(x) / x if abs(x) > 1e-6 else 1.0
 
 
 class Magnetometer:

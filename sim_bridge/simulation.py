@@ -23,10 +23,11 @@ body's fixed steps. Two ways to fly the same airframe, scenario, mocap and truth
 ground-truth sink gets a row every 10 ms, the mocap sink a frame at the mocap rate. Frames: world
 NED, body FRD.
 
-The step runs at the physics rate for every simulated vehicle, so it avoids numpy and scipy on its
-path: the external force is handed to the rigid body only when it changes, the scenario's pushes
-are evaluated on plain floats, the autopilot gets a lazy view of the state (numpy arrays only if its
-AUTO controller reads them) and the flight controller a new setpoint only when the autopilot's changed.
+The step runs at the physics rate for every simulated vehicle: `advance_to` runs the stretches
+between the events Python has to see (an autopilot tick, a truth row, a mocap frame, a touchdown)
+in one compiled call each (sim_bridge.kernel.run), the scenario's pushes included; the autopilot
+gets a lazy view of the state (numpy arrays only if its AUTO controller reads them) and the flight
+controller a new setpoint only when the autopilot's changed.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from sim_bridge import kernel
 from sim_bridge.autopilot import AUTOPILOT_RATE_HZ, Autopilot
 from sim_bridge.dynamics import Quadrotor, quat_wxyz_from_matrix
 from sim_bridge.flight_controller import FIRMWARE_PARAMS, Multicopter
@@ -63,6 +65,8 @@ TRUTH_COLUMNS = (
     "thrust_norm_cmd", "armed", "custom_mode", "landed_state",
 )  # fmt: skip
 _MOTORS_OFF = (0.0, 0.0, 0.0, 0.0)
+_NO_ARRAY = np.zeros(0)  # kernel.run without a flight controller (HIL)
+_NO_INDEX = np.zeros(1, dtype=np.int64)
 
 TruthSink = Callable[[tuple[float, ...]], None]
 MocapSink = Callable[[MocapFrame], None]
@@ -78,27 +82,27 @@ class _StateView:
 
     @property
     def position_ned_m(self) -> np.ndarray:
-        return np.array(self._quad._p)
+        return self._quad.position_ned_m
 
     @property
     def velocity_ned_m_s(self) -> np.ndarray:
-        return np.array(self._quad._v)
+        return self._quad.velocity_ned_m_s
 
     @property
     def r_frd_to_ned(self) -> np.ndarray:
-        return np.array(self._quad._r).reshape(3, 3)
+        return self._quad.r_frd_to_ned
 
     @property
     def on_ground(self) -> bool:
-        return self._quad.on_ground
+        return bool(self._quad._q[kernel.ON_GROUND])
 
     @property
     def accel_down_m_s2(self) -> float:
-        return self._quad._a[2]
+        return float(self._quad._q[kernel.A + 2])
 
     @property
     def thrust_axis_down(self) -> float:
-        return self._quad._r[8]
+        return float(self._quad._q[kernel.R + 8])
 
 
 class _World:
@@ -129,13 +133,14 @@ class _World:
         self.scenario_delay_s = float(scenario_delay_s)
         self.truth_sink = truth_sink
         self.mocap_sink = mocap_sink
-        self._manual = (0.0, 0.0, 0.0)
-        self._force = (0.0, 0.0, 0.0)  # scenario + manual, world NED: what the last step applied
-        self._torque = (0.0, 0.0, 0.0)
-        # (start, end, ramp, fx, fy, fz, tx, ty, tz) of each push, for Scenario.force_at's arithmetic on floats
-        self._pushes = tuple((p.start_s, p.end_s, p.ramp_s, *p.force_n, *p.torque_nm) for p in scenario.pushes) if scenario else ()
-        self._pushes_from_s = min((p[0] for p in self._pushes), default=0.0)  # no push outside this window
-        self._pushes_to_s = max((p[1] for p in self._pushes), default=0.0)
+        # the hand, the scenario's force and torque of the last step, its time origin, for the kernel
+        self._w = w = np.zeros(kernel.WORLD_SIZE)
+        # (start, end, ramp, fx, fy, fz, tx, ty, tz) of each push, for Scenario.force_at's arithmetic
+        pushes = [(p.start_s, p.end_s, p.ramp_s, *p.force_n, *p.torque_nm) for p in scenario.pushes] if scenario else []
+        self._pushes = np.array(pushes, dtype=float).reshape(len(pushes), 9)
+        w[kernel.W_PUSHES_FROM] = min((p[0] for p in pushes), default=0.0)  # no push outside this window
+        w[kernel.W_PUSHES_TO] = max((p[1] for p in pushes), default=0.0)
+        w[kernel.W_DELAY] = self.scenario_delay_s
         self._next_truth_s = TRUTH_PERIOD_S
 
     @property
@@ -154,68 +159,62 @@ class _World:
     @property
     def manual_force_ned_n(self) -> np.ndarray:
         """The hand's force (world NED, N), added to the scenario's."""
-        return np.array(self._manual)
+        return self._w[kernel.W_MANUAL:kernel.W_MANUAL + 3].copy()
 
     @property
     def force_ext_ned_n(self) -> np.ndarray:
         """Scenario + manual external force (world NED, N) of the last step."""
-        return np.array(self._force)
+        return self._w[kernel.W_FORCE:kernel.W_FORCE + 3].copy()
 
     @property
     def torque_ext_frd_nm(self) -> np.ndarray:
         """Scenario external torque (body FRD, N m) of the last step."""
-        return np.array(self._torque)
+        return self._w[kernel.W_TORQUE:kernel.W_TORQUE + 3].copy()
 
     def set_manual_force(self, force_ned_n: Sequence[float]) -> None:
         """A hand on the vehicle (world NED, N), added to the scenario's force until changed."""
         fx, fy, fz = (float(v) for v in force_ned_n)
-        self._manual = (fx, fy, fz)
+        self._w[kernel.W_MANUAL:kernel.W_MANUAL + 3] = (fx, fy, fz)
 
     def advance_to(self, t_s: float) -> int:
         """Run fixed steps until simulation time reaches t_s (to within half a step); return the count."""
         n = int((t_s - self.quad.t_s) / self.quad.dt_s + 0.5)
-        step = self.step
-        for _ in range(n):
-            step()
+        left = n
+        while left > 0:
+            left -= self._stretch(left)
         return max(n, 0)
 
     def step(self) -> None:
+        """One fixed step."""
+        self._stretch(1)
+
+    def _stretch(self, n: int) -> int:
+        """Up to n steps, to the next event; how many were made."""
         raise NotImplementedError
 
-    def _scenario_force(self, t_s: float | None) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """Scenario.force_at on floats, the same arithmetic (0 + sum of weight x force of active pushes)."""
-        fx = fy = fz = tx = ty = tz = 0.0
-        if t_s is not None and self._pushes_from_s < t_s < self._pushes_to_s:
-            for start, end, ramp, px, py, pz, qx, qy, qz in self._pushes:
-                if t_s <= start or t_s >= end:
-                    continue
-                w = 1.0 if ramp <= 0.0 else min(1.0, (t_s - start) / ramp, (end - t_s) / ramp)
-                if w > 0.0:
-                    fx += w * px
-                    fy += w * py
-                    fz += w * pz
-                    tx += w * qx
-                    ty += w * qy
-                    tz += w * qz
-        return (fx, fy, fz), (tx, ty, tz)
-
-    def _apply_external(self, armed: bool) -> None:
-        """The scenario's and the hand's force and torque on the rigid body for the coming step."""
+    def _run(self, n: int, armed: bool, every: int, m, fc, fs, ic, normals) -> int:
+        """kernel.run with the world's side of it: the scenario clock, the sinks' next instants and
+        what is due after the stretch's last step."""
+        w, clock = self._w, self.scenario_clock
+        origin_s = clock.origin_s
+        w[kernel.W_ARMED] = 1.0 if armed else 0.0
+        w[kernel.W_ORIGIN] = math.nan if origin_s is None else origin_s
+        w[kernel.W_NEXT_TRUTH] = self._next_truth_s if self.truth_sink is not None else math.inf
+        w[kernel.W_NEXT_MOCAP] = self.mocap._next_capture_s if self.mocap_sink is not None else math.inf
         quad = self.quad
-        clock = self.scenario_clock
-        if clock.origin_s is None:  # before the time reference (take-off): watch for it
-            clock.update(quad.t_s, armed, -quad._p[2])
-        if self._pushes:
-            force, torque = self._scenario_force(self.scenario_t_s)
-            manual = self._manual
-            force = (force[0] + manual[0], force[1] + manual[1], force[2] + manual[2])
+        if normals is None:
+            done = kernel.run(n, every, quad._q, quad._qc, _NO_ARRAY, _NO_ARRAY, _NO_ARRAY, _NO_ARRAY, _NO_ARRAY, _NO_INDEX, w, self._pushes)
         else:
-            force, torque = self._manual, self._torque
-        if force is not self._force:
-            if force != self._force or torque != self._torque:
-                quad._f_ext = list(force)
-                quad._tau_ext = list(torque)
-            self._force, self._torque = force, torque
+            normals.refill()
+            done = kernel.run(n, every, quad._q, quad._qc, m, fc, fs, ic, normals.block, normals.at, w, self._pushes)
+        if origin_s is None and not math.isnan(w[kernel.W_ORIGIN]):
+            clock.origin_s = float(w[kernel.W_ORIGIN])
+        if quad._q[kernel.EVENTS]:
+            quad.finish_step()
+            if normals is None:
+                kernel.accumulate_imu(quad._q)
+        self._after_step()
+        return done
 
     def _after_step(self) -> None:
         """The truth row and the mocap frame due after a step."""
@@ -226,7 +225,8 @@ class _World:
             self.truth_sink(self.truth_row())
         mocap = self.mocap
         if t_s + 1e-9 >= mocap._next_capture_s and self.mocap_sink is not None:  # mocap.due(t_s)
-            self.mocap_sink(mocap.capture_floats(t_s, quad._p, quad._r))
+            q = quad._q
+            self.mocap_sink(mocap.capture_floats(t_s, q[kernel.P:kernel.P + 3].tolist(), q[kernel.R:kernel.R + 9].tolist()))
 
     def _status(self) -> tuple[float, int, int, int]:
         """(thrust_norm_cmd, armed, custom_mode, landed_state) for the truth row."""
@@ -239,20 +239,17 @@ class _World:
 
     def truth_row(self) -> tuple[float, ...]:
         """The current ground truth, in the order of TRUTH_COLUMNS."""
-        quad = self.quad
-        qw, qx, qy, qz = quat_wxyz_from_matrix(quad._r)
+        q, w = self.quad._q.tolist(), self._w.tolist()
+        qw, qx, qy, qz = quat_wxyz_from_matrix(q[kernel.R:kernel.R + 9])
         return (
-            quad.t_s,
-            *quad._p,
-            *quad._v,
-            *quad._a,
+            q[kernel.T],
+            *q[kernel.P:kernel.A + 3],  # position, velocity, acceleration
             qw, qx, qy, qz,
-            *quad._w,
-            *self._force,
-            *self._torque,
-            *quad._f_drag,
-            *(quad._signals or _MOTORS_OFF),
-            *quad._rotor,
+            *q[kernel.W:kernel.W + 3],
+            *w[kernel.W_FORCE:kernel.W_TORQUE + 3],  # force, torque
+            *q[kernel.F_DRAG:kernel.F_DRAG + 3],
+            *(q[kernel.SIGNALS:kernel.SIGNALS + 4] if q[kernel.MOTORS_ON] else _MOTORS_OFF),
+            *q[kernel.ROTOR:kernel.ROTOR + 4],
             *self._status(),
         )  # fmt: skip
 
@@ -297,19 +294,18 @@ class Simulation(_World):
         the gyro sample the rate loop read last, the accelerometer averaged as PX4's IMU integration is."""
         return int(self.quad.t_s * 1e6), self.read_accel(IMU_INTEGRATION_S), self.vehicle.gyro_frd_rad_s
 
-    def step(self) -> None:
-        quad = self.quad
-        if quad.steps % self._autopilot_every_steps == 0:
-            autopilot = self.autopilot
-            cmd = autopilot.update(quad.t_s, self._state)
-            vehicle = self.vehicle
+    def _stretch(self, n: int) -> int:
+        q = self.quad._q
+        every = self._autopilot_every_steps
+        autopilot, vehicle = self.autopilot, self.vehicle
+        if int(q[kernel.STEPS]) % every == 0:
+            cmd = autopilot.update(float(q[kernel.T]), self._state)
             if cmd is not self._last_cmd:  # commands are immutable: the same one needs no update
                 self._last_cmd = cmd
                 vehicle.set_setpoint(cmd.thrust_norm, cmd.rate_cmd_frd_rad_s)
-            vehicle.landed = autopilot.maybe_landed
-        self._apply_external(self.autopilot.armed)
-        self.vehicle.step()
-        self._after_step()
+            vehicle._m[kernel.MC_LANDED] = 1.0 if autopilot.maybe_landed else 0.0
+        fc = vehicle.controller
+        return self._run(n, autopilot.armed, every, vehicle._m, fc._c, fc._x, vehicle.imu.gyro_constants, vehicle.imu.gyro.normals)
 
     def _status(self) -> tuple[float, int, int, int]:
         autopilot = self.autopilot
@@ -336,9 +332,6 @@ class HilSimulation(_World):
         # their own noise streams (keys 2, 3 after the IMU's gyro and accelerometer)
         self.mag = Magnetometer(config.mag, NormalStream(config.imu.seed, 2))
         self.baro = Barometer(config.baro, NormalStream(config.imu.seed, 3))
-        # the specific force and body rate summed over the steps since the last IMU reading (body FRD)
-        self._imu_sum = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-        self._imu_steps = 0
         self.armed = False
         self.custom_mode = 0  # PX4's, for the truth log (HEARTBEAT.custom_mode)
         self.landed_state = 0  # PX4's MAV_LANDED_STATE, for the truth log
@@ -355,13 +348,13 @@ class HilSimulation(_World):
         IMU integrates them (an impulse such as a touchdown is not lost between two samples), with
         the noise of that interval; the instantaneous truth if no step was made since."""
         quad = self.quad
-        n = self._imu_steps
+        q = quad._q
+        n = int(q[kernel.IMU_STEPS])  # the body rate and specific force summed over that many steps (FRD)
         if n:
-            s = self._imu_sum
+            s = q[kernel.IMU_SUM:kernel.IMU_SUM + 6].tolist()
             rate = (s[0] / n, s[1] / n, s[2] / n)
             force = (s[3] / n, s[4] / n, s[5] / n)
-            self._imu_sum = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-            self._imu_steps = 0
+            q[kernel.IMU_SUM:kernel.IMU_STEPS + 1] = 0.0
         else:
             rate, force = quad._w, quad.specific_force_floats()
         angle, speed = quad.rotor_angle_rad, quad.mean_rotor_speed_rad_s
@@ -375,21 +368,8 @@ class HilSimulation(_World):
         """The barometer: (abs_pressure hPa, pressure_alt m AMSL, temperature degC), averaged over dt_s."""
         return self.baro.read(-self.quad._p[2], dt_s)
 
-    def step(self) -> None:
-        self._apply_external(self.armed)
-        quad = self.quad
-        quad.step()
-        wx, wy, wz = quad._w
-        fx, fy, fz = quad.specific_force_floats()
-        s = self._imu_sum
-        s[0] += wx
-        s[1] += wy
-        s[2] += wz
-        s[3] += fx
-        s[4] += fy
-        s[5] += fz
-        self._imu_steps += 1
-        self._after_step()
+    def _stretch(self, n: int) -> int:
+        return self._run(n, self.armed, 0, None, None, None, None, None)
 
     def _status(self) -> tuple[float, int, int, int]:
         return math.nan, int(self.armed), self.custom_mode, self.landed_state

@@ -44,10 +44,11 @@ def test_the_rate_loop_runs_at_imu_gyro_ratemax() -> None:
     for airframe, rate_hz in (("quad", 400), ("small", 800), ("iris", 250)):
         vehicle = Multicopter(load_config(airframe=airframe), position_ned_m=(0.0, 0.0, -5.0))
         gyro_reads = []
-        read = vehicle.imu.read_gyro
-        vehicle.imu.read_gyro = lambda *a: gyro_reads.append(vehicle.quad.t_s) or read(*a)
         for _ in range(1000):
+            t_s, last = vehicle.quad.t_s, vehicle.gyro_frd_rad_s
             vehicle.step()
+            if vehicle.gyro_frd_rad_s != last:  # a new (noisy) sample was read
+                gyro_reads.append(t_s)
         assert len(gyro_reads) == rate_hz
         assert set(np.round(np.diff(gyro_reads), 6)) <= {round(math.floor(1000 / rate_hz) / 1000, 6), round(math.ceil(1000 / rate_hz) / 1000, 6)}
     # faster than the physics: every step, with the filters designed for the physics rate
