@@ -154,4 +154,4 @@ def test_a_flying_step_costs_a_few_microseconds(config: SimConfig) -> None:
     step_us = (time.process_time() - start_s) / 3000 * 1e6
     print(f"Simulation.step flying in OFFBOARD, truth and mocap sinks: {step_us:.1f} us")
     assert not sim.quad.on_ground
-    assert step_us < 40.0  # ~11 us here with the rotor-level physics and the firmware at 400 Hz (3.9 us before)
+    assert step_us < 40.0  # ~3 us here with the inner loop compiled (sim_bridge.kernel; ~11 us in Python)
