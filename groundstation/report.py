@@ -28,8 +28,12 @@ RETURNED_M = 0.05  # within this of Λd it is back
 
 
 def read_truth(path: str | Path) -> dict[str, np.ndarray]:
+    """The truth log's columns; a last row cut short (read while the simulator was still writing it,
+    or after it was killed) is left out."""
     with Path(path).open() as fh:
         rows = list(csv.DictReader(fh))
+    if rows and (None in rows[-1].values() or "" in rows[-1].values()):
+        rows.pop()
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 STABLE = "stable"
 MARGINAL_INTEGRATOR = "marginal (integrator)"
@@ -65,6 +64,10 @@ def _stability(eigs: np.ndarray, tol: float) -> str:
 
 def matched(union: np.ndarray, eigs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(row, col) indices pairing union[row] with eigs[col] so that the sum of |λ − μ| is least."""
+    # here, not at the top: scipy.optimize takes ~0.45 s to import, and of everything that imports
+    # this module (every ground-station process, through tuning) only the analysis CLI pairs spectra
+    from scipy.optimize import linear_sum_assignment
+
     return linear_sum_assignment(np.abs(union[:, None] - eigs[None, :]))
 
 

@@ -2,6 +2,9 @@
 
 The socket is registered with the event loop (`add_reader`), so receiving never blocks the control
 tick; at most MAX_DATAGRAMS_PER_WAKEUP datagrams are read per wake-up, so a flood cannot starve it.
+On UDP each datagram keeps the time the kernel received it (SO_TIMESTAMPNS_NEW): TIMESYNC's round
+trips, the answers to the vehicle's own TIMESYNC requests and the IMU's arrival clock are measured
+with it, so a datagram that waited in the socket while the loop ran a tick is not taken as late.
 Only messages from the configured vehicle sysid/compid change the vehicle status; everything else is
 counted (`status.counters`, shown as "link" in the daemon's --json):
   bad_data           datagrams with malformed bytes (bad CRC, cut short, garbage), dropped
@@ -21,7 +24,10 @@ import asyncio
 import hashlib
 import math
 import os
+import platform
+import socket
 import struct
+import sys
 import time
 from collections.abc import MutableMapping
 
@@ -56,6 +62,16 @@ _CRC = struct.Struct("<H")
 _SIGN_TAIL = struct.Struct("<BQ")  # link id, then the 48-bit timestamp (its first 6 bytes)
 _SETPOINT_PAYLOAD = mavlink.MAVLink_set_attitude_target_message.unpacker  # wire order: "<I4fffffBBB"
 _ODOMETRY_HEAD = struct.Struct("<Q7f")  # time_usec, x, y, z, q: ODOMETRY's payload up to q (wire order)
+
+# Linux's SO_TIMESTAMPNS_NEW (<asm-generic/socket.h>, Linux ≥ 5.1; Python has no constant for it): the
+# receive time as struct __kernel_timespec, two int64 on every architecture, on CLOCK_REALTIME. Alpha,
+# MIPS, PA-RISC and SPARC number it differently: there (and elsewhere than Linux) a datagram's
+# receive time is when it was read.
+SO_TIMESTAMPNS_NEW = 64
+_KERNEL_STAMPS = sys.platform == "linux" and platform.machine() in ("x86_64", "aarch64", "arm64", "armv7l",
+                                                                      "armv8l", "riscv64", "i686", "ppc64le")
+_TIMESPEC = struct.Struct("=qq")  # the machine's own byte order
+_STAMP_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
 class FrameEncoder:
@@ -171,6 +187,8 @@ class MavlinkPort:
         self.links: dict[tuple[int, int], MavlinkLink] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
         self._heartbeat: asyncio.Task | None = None
+        self.rx_ns = 0  # when the datagram (or stream chunk) being handled was received, time.monotonic_ns()
+        self._stamped = False  # SO_TIMESTAMPNS_NEW set on the socket
 
     def attach(self, link: "MavlinkLink") -> None:
         if link.target in self.links:
@@ -185,8 +203,18 @@ class MavlinkPort:
         """Start reading and sending our heartbeat (once, whichever link connects first)."""
         if self._loop is None:
             self._loop = asyncio.get_running_loop()
+            self._stamped = self._stamp_receptions()
             self._loop.add_reader(self.conn.port.fileno(), self._on_readable)
             self._heartbeat = asyncio.create_task(self._heartbeat_task())
+
+    def _stamp_receptions(self) -> bool:
+        if not (_KERNEL_STAMPS and isinstance(self.conn, mavutil.mavudp)):
+            return False
+        try:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS_NEW, 1)
+        except OSError:  # a kernel before 5.1
+            return False
+        return True
 
     def release(self, link: "MavlinkLink") -> None:
         """A link is done with the port; the last one closes it."""
@@ -212,9 +240,18 @@ class MavlinkPort:
         if not isinstance(self.conn, mavutil.mavudp):  # a byte stream (serial, TCP): pymavlink frames it
             self._read_stream()
             return
+        sock = self.conn.port
+        if self._stamped:  # the kernel's CLOCK_REALTIME stamps onto time.monotonic's clock
+            realtime_ahead_ns = time.time_ns() - time.monotonic_ns()
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
-                data, addr = self.conn.port.recvfrom(65535)
+                if self._stamped:
+                    data, ancillary, _, addr = sock.recvmsg(65535, _STAMP_SPACE)
+                    stamp = _kernel_stamp_ns(ancillary)
+                    self.rx_ns = time.monotonic_ns() if stamp is None else stamp - realtime_ahead_ns
+                else:
+                    data, addr = sock.recvfrom(65535)
+                    self.rx_ns = time.monotonic_ns()
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # e.g. ECONNREFUSED on udpout while nobody listens
@@ -275,6 +312,7 @@ class MavlinkPort:
 
     def _read_stream(self) -> None:
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
+            self.rx_ns = time.monotonic_ns()
             try:
                 msg = self.conn.recv_msg()
             except (OSError, ValueError, IndexError):  # pymavlink raises these on some garbage
@@ -375,11 +413,12 @@ class MavlinkLink:
     # ---- receiving (from the port: a valid frame of our vehicle) ---------------------------
     def accept(self, msg) -> None:
         kind = msg.get_type()
-        self.status.last_rx_t_s = time.monotonic()
+        rx_ns = self._port.rx_ns
+        self.status.last_rx_t_s = rx_ns * 1e-9
         if self.on_message is not None:
             self.on_message(msg)
         if kind == "HEARTBEAT":
-            self._on_heartbeat(msg)
+            self._on_heartbeat(msg, rx_ns * 1e-9)
         elif kind == "EXTENDED_SYS_STATE":
             try:
                 self.status.landed_state = LandedState(msg.landed_state)
@@ -391,22 +430,24 @@ class MavlinkLink:
             if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 fut.set_result(msg.result)
         elif kind == "HIGHRES_IMU" and self.on_imu is not None:
-            self._on_imu(msg.time_usec, (msg.xacc, msg.yacc, msg.zacc))
+            self._on_imu(msg.time_usec, (msg.xacc, msg.yacc, msg.zacc), rx_ns * 1e-9)
         elif kind == "TIMESYNC":
-            now_ns = time.monotonic_ns()
             if msg.tc1 == 0:  # the vehicle's request: our clock, the one ODOMETRY's time_usec is on
-                self._conn.mav.timesync_send(now_ns, msg.ts1)
+                # read later than it arrived (the loop busy with a tick), the answer is stamped with
+                # the middle of its wait here: the vehicle, which puts tc1 at the middle of its round
+                # trip, is then not misled by that wait
+                self._conn.mav.timesync_send((rx_ns + time.monotonic_ns()) // 2, msg.ts1)
             else:
-                self.clock.on_reply(msg.tc1, msg.ts1, now_ns)
+                self.clock.on_reply(msg.tc1, msg.ts1, rx_ns)
         elif kind == "PARAM_VALUE":
             fut = self._params.get(msg.param_id)
             if fut is not None and not fut.done():
                 fut.set_result(float(msg.param_value))
 
-    def _on_heartbeat(self, msg) -> None:
+    def _on_heartbeat(self, msg, rx_s: float) -> None:
         st = self.status
         st.connected = True
-        st.heartbeat_t_s = time.monotonic()
+        st.heartbeat_t_s = rx_s
         st.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         st.custom_mode = msg.custom_mode
         st.flight_mode = px4.mode_name(msg.custom_mode)
@@ -416,11 +457,12 @@ class MavlinkLink:
 
     def accept_highres_imu(self, time_usec: int, accel_frd_m_s2: tuple[float, float, float]) -> None:
         """accept() of a HIGHRES_IMU frame, from its fields (the port's fast path)."""
-        self.status.last_rx_t_s = time.monotonic()
+        rx_s = self._port.rx_ns * 1e-9
+        self.status.last_rx_t_s = rx_s
         if self.on_imu is not None:
-            self._on_imu(time_usec, accel_frd_m_s2)
+            self._on_imu(time_usec, accel_frd_m_s2, rx_s)
 
-    def _on_imu(self, time_usec: int, accel: tuple[float, float, float]) -> None:
+    def _on_imu(self, time_usec: int, accel: tuple[float, float, float], rx_s: float) -> None:
         if not all(math.isfinite(a) for a in accel):
             self.status.counters["bad_imu"] = self.status.counters.get("bad_imu", 0) + 1
             return
@@ -428,7 +470,7 @@ class MavlinkLink:
         # TIMESYNC's clock once it has answered (it stays synced), the fastest arrivals until then
         t_s = self.clock.to_local_s(t_vehicle_s)
         if t_s is None:
-            t_s = self._imu_clock.to_local(t_vehicle_s, time.monotonic())
+            t_s = self._imu_clock.to_local(t_vehicle_s, rx_s)
         self.on_imu(ImuSample(t_s, np.array(accel)))
 
     def count_sequence(self, seq: int) -> None:
@@ -572,6 +614,15 @@ class MavlinkLink:
             finally:
                 self._params.pop(name, None)
         return False
+
+
+def _kernel_stamp_ns(ancillary) -> int | None:
+    """SO_TIMESTAMPNS_NEW's receive time (CLOCK_REALTIME ns) from recvmsg's ancillary data."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS_NEW and len(data) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(data)
+            return sec * 1_000_000_000 + nsec
+    return None
 
 
 def _pose_floats(pose: Pose) -> tuple[float, ...]:

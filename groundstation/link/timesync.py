@@ -2,10 +2,14 @@
 
 A TIMESYNC with tc1 = 0 is a request: the receiver answers with tc1 = its own clock (ns) and ts1
 echoed. PX4 answers ours (tc1 = its hrt boot clock, the clock of every time_boot_ms / time_usec it
-sends) and sends its own requests at 10 Hz, which we answer with time.monotonic_ns() — the clock
-our ODOMETRY time_usec is on, so PX4's own timesync can place our poses at their capture time.
+sends) and sends its own requests at 10 Hz, which we answer on time.monotonic_ns()'s clock — the
+clock our ODOMETRY time_usec is on, so PX4's own timesync can place our poses at their capture time.
+The answer's tc1 is the middle of the request's stay here (the kernel's receive time to our answer):
+PX4 takes tc1 as the middle of its round trip, so a request that waited for a busy loop costs PX4's
+estimate nothing but a longer round trip (link/mavlink.py: the link's receive times are the kernel's).
 
-From our requests: offset = tc1 − (ts1 + now)/2 (vehicle − host) with a round trip of now − ts1.
+From our requests: offset = tc1 − (ts1 + now)/2 (vehicle − host) with a round trip of now − ts1, now
+being when the kernel received the reply, however late the loop read it.
 The vehicle's clock drifts against ours (PX4 SITL in lockstep: ~0.2 %), so the offset is a line
 in host time fitted to the recent low-round-trip samples, not a constant: a pose stamped on the
 vehicle's clock keeps the right age for as long as it flies.

@@ -1,6 +1,6 @@
 """The foundation's end-to-end flight (tests/e2e/test_demo_flight.py, same assertions) on the real
-peers: `--link mavsdk`, and `--mocap qualisys | natnet | vehicle`, i.e. the simulated vehicle's pose
-through the real qtm-rt and natnet client libraries and its own telemetry. Two processes, real
+peers: `--link mavsdk` (with `--mocap natnet`), and `--mocap qualisys | natnet | vehicle`, i.e. the
+simulated vehicle's pose through the real qtm-rt and natnet client libraries and its own telemetry. Two processes, real
 UDP/TCP on loopback. To save time the scenario is push_x shortened
 (procs.push_short_scenario); each report is also written to the test's tmp dir and printed.
 
@@ -16,7 +16,8 @@ from peer_helpers import REPO, free_port
 from procs import PUSH_SHORT_DURATION_S, assert_good_push_flight, push_short_scenario
 
 
-@pytest.mark.parametrize("peer", [["--link", "mavsdk"], ["--mocap", "qualisys"], ["--mocap", "natnet"],
+# MAVSDK's link and NatNet's client share one flight: each flight is ~35 s of the suite's 10 minutes
+@pytest.mark.parametrize("peer", [["--link", "mavsdk", "--mocap", "natnet"], ["--mocap", "qualisys"],
                                   ["--mocap", "vehicle"]], ids=lambda p: " ".join(p))
 def test_demo_flight_on_real_peers(tmp_path, peer):
     scenario = push_short_scenario(tmp_path)

@@ -12,6 +12,7 @@ from peer_helpers import free_port
 
 from groundstation import config
 from groundstation.link.factory import open_link
+from groundstation.link.mavlink import MavlinkLink
 from groundstation.link.mavsdk_link import DirectMessage, MavsdkLink
 from groundstation.mocap.sim import SimMocap
 from groundstation.mocap.vehicle_telemetry import VehicleTelemetryMocap
@@ -121,3 +122,75 @@ async def test_a_mocap_system_is_forwarded_as_vision():
     finally:
         await rt.close()
         await vehicle.stop()
+
+
+async def _linked_to_a_raw_peer():
+    """A MavlinkLink connected to a bare pymavlink endpoint playing the vehicle (heartbeats at 20 Hz)."""
+    from pymavlink import mavutil
+
+    port = free_port()
+    link = MavlinkLink(config.load(), f"udpin:127.0.0.1:{port}")
+    peer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+
+    async def heartbeats():
+        while True:
+            peer.mav.heartbeat_send(2, 12, 0, 0, 3)
+            await asyncio.sleep(0.05)
+
+    beating = asyncio.create_task(heartbeats())
+    await link.connect()
+    return link, peer, beating
+
+
+async def test_timesync_round_trips_are_timed_from_when_the_kernel_received_the_reply():
+    """Replies that wait in the socket while the loop is busy (a tick, here 8 ms) still give their true
+    round trip: the link times them from the kernel's receive time, not from when it read them."""
+    link, peer, beating = await _linked_to_a_raw_peer()
+    try:
+        replies0, answered = link.clock.replies, 0
+        deadline = time.monotonic() + 3.0
+        while answered < 5 and time.monotonic() < deadline:
+            msg = peer.recv_match(type="TIMESYNC", blocking=False)
+            if msg is not None and msg.tc1 == 0:  # our request: answer at once, then keep the loop busy
+                peer.mav.timesync_send(10**9 + time.monotonic_ns(), msg.ts1)
+                time.sleep(0.008)
+                answered += 1
+            await asyncio.sleep(0.001)
+        await asyncio.sleep(0.02)
+        assert answered == 5 and link.clock.replies - replies0 >= 5
+        rtts_ms = [sample[2] * 1e3 for sample in link.clock._samples][-5:]
+        assert max(rtts_ms) < 4.0, rtts_ms  # read 8 ms late, each would be > 8 ms
+    finally:
+        beating.cancel()
+        link.close()
+        peer.close()
+
+
+async def test_a_timesync_request_read_late_is_answered_with_the_middle_of_its_wait():
+    """A vehicle's TIMESYNC request that waited in the socket (8 ms here, the loop busy): the answer's
+    tc1 is the middle of that wait (kernel receive time to answer), so the vehicle, which places tc1
+    at the middle of its round trip, is not misled by the wait."""
+    link, peer, beating = await _linked_to_a_raw_peer()
+    try:
+        await asyncio.sleep(0.1)
+        while peer.recv_match(blocking=False) is not None:  # what the link sent so far
+            pass
+        sent_ns = time.monotonic_ns()
+        peer.mav.timesync_send(0, 123456789)
+        sent_end_ns = time.monotonic_ns()
+        time.sleep(0.008)  # the loop is busy: the request waits in the socket
+        before_ns = time.monotonic_ns()
+        reply = None
+        deadline = time.monotonic() + 2.0
+        while reply is None and time.monotonic() < deadline:
+            await asyncio.sleep(0)  # a pass of the loop: the link reads and answers it
+            after_ns = time.monotonic_ns()  # the answer, once here, was sent before this
+            msg = peer.recv_match(type="TIMESYNC", blocking=False)
+            if msg is not None and msg.tc1 != 0 and msg.ts1 == 123456789:
+                reply = msg
+        assert reply is not None
+        assert (sent_ns + before_ns) // 2 <= reply.tc1 <= (sent_end_ns + after_ns) // 2
+    finally:
+        beating.cancel()
+        link.close()
+        peer.close()

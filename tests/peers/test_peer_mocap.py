@@ -47,7 +47,9 @@ async def test_qualisys_through_qtm_rt():
         poses = await collect(adapter, 150)
         await pumping
         await asyncio.sleep(0.05)
-        check_poses(poses, pump)
+        # QTM's clock is mapped onto ours by the fastest frame so far (RemoteClock): on a loaded machine
+        # the first frames can all come late, and their capture times with them (9 mm off once, in a suite)
+        check_poses(poses[20:], pump)
         s = adapter.stats
         assert s.dropped == 3 and s.tracking_lost == 1 and s.bad_packets == 0, s.as_dict()
         assert s.other_bodies >= 150  # the decoy, in every frame
