@@ -39,12 +39,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from groundstation import rxtime
 from groundstation.config import Config
 from groundstation.control_socket import ControlServer, classify, default_path
 from groundstation.flightlog import FlightLog
 from groundstation.lines import LineWriter
 from groundstation.mocap.base import split_address
-from groundstation.mocap.sim import HEADER, RELAY_MAGIC, RELAY_TRAILER, SO_TIMESTAMPNS, TIMESPEC, ANCILLARY_BYTES
+from groundstation.mocap.sim import HEADER, RELAY_MAGIC, RELAY_TRAILER
 from groundstation.tui.backend import DaemonClient, Reply
 from groundstation.tui.frame import Frame
 
@@ -87,8 +88,7 @@ class MocapRelay:
     def start(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        if SO_TIMESTAMPNS is not None:
-            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        rxtime.enable(sock)
         sock.bind(self.bind)
         sock.setblocking(False)
         self._sock = sock
@@ -104,16 +104,14 @@ class MocapRelay:
     def _on_readable(self) -> None:
         for _ in range(512):
             try:
-                data, ancdata, _, _ = self._sock.recvmsg(2048, ANCILLARY_BYTES)
+                data, ancdata, _, _ = self._sock.recvmsg(2048, rxtime.ANCILLARY_BYTES)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return
-            arrival = time.time()
-            for level, kind, value in ancdata:
-                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= TIMESPEC.size:
-                    sec, nsec = TIMESPEC.unpack_from(value)
-                    arrival = min(sec + 1e-9 * nsec, arrival)
+            arrival, stamp_ns = time.time(), rxtime.stamp_ns(ancdata)
+            if stamp_ns is not None:
+                arrival = min(stamp_ns * 1e-9, arrival)
             to = self.fallback
             if len(data) >= HEADER.size:
                 name_len = int.from_bytes(data[6:8], "little")

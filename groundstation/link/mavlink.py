@@ -2,7 +2,7 @@
 
 The socket is registered with the event loop (`add_reader`), so receiving never blocks the control
 tick; at most MAX_DATAGRAMS_PER_WAKEUP datagrams are read per wake-up, so a flood cannot starve it.
-On UDP each datagram keeps the time the kernel received it (SO_TIMESTAMPNS_NEW): TIMESYNC's round
+On UDP each datagram keeps the time the kernel received it (groundstation/rxtime.py): TIMESYNC's round
 trips, the answers to the vehicle's own TIMESYNC requests and the IMU's arrival clock are measured
 with it, so a datagram that waited in the socket while the loop ran a tick is not taken as late.
 Only messages from the configured vehicle sysid/compid change the vehicle status; everything else is
@@ -24,10 +24,7 @@ import asyncio
 import hashlib
 import math
 import os
-import platform
-import socket
 import struct
-import sys
 import time
 from collections.abc import MutableMapping
 
@@ -38,6 +35,7 @@ from pymavlink import mavutil  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from groundstation import rxtime  # noqa: E402
 from groundstation.config import Config  # noqa: E402
 from groundstation.link import px4  # noqa: E402
 from groundstation.link.base import odometry_pose_covariance  # noqa: E402
@@ -62,16 +60,6 @@ _CRC = struct.Struct("<H")
 _SIGN_TAIL = struct.Struct("<BQ")  # link id, then the 48-bit timestamp (its first 6 bytes)
 _SETPOINT_PAYLOAD = mavlink.MAVLink_set_attitude_target_message.unpacker  # wire order: "<I4fffffBBB"
 _ODOMETRY_HEAD = struct.Struct("<Q7f")  # time_usec, x, y, z, q: ODOMETRY's payload up to q (wire order)
-
-# Linux's SO_TIMESTAMPNS_NEW (<asm-generic/socket.h>, Linux ≥ 5.1; Python has no constant for it): the
-# receive time as struct __kernel_timespec, two int64 on every architecture, on CLOCK_REALTIME. Alpha,
-# MIPS, PA-RISC and SPARC number it differently: there (and elsewhere than Linux) a datagram's
-# receive time is when it was read.
-SO_TIMESTAMPNS_NEW = 64
-_KERNEL_STAMPS = sys.platform == "linux" and platform.machine() in ("x86_64", "aarch64", "arm64", "armv7l",
-                                                                      "armv8l", "riscv64", "i686", "ppc64le")
-_TIMESPEC = struct.Struct("=qq")  # the machine's own byte order
-_STAMP_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
 class FrameEncoder:
@@ -203,18 +191,9 @@ class MavlinkPort:
         """Start reading and sending our heartbeat (once, whichever link connects first)."""
         if self._loop is None:
             self._loop = asyncio.get_running_loop()
-            self._stamped = self._stamp_receptions()
+            self._stamped = isinstance(self.conn, mavutil.mavudp) and rxtime.enable(self.conn.port)
             self._loop.add_reader(self.conn.port.fileno(), self._on_readable)
             self._heartbeat = asyncio.create_task(self._heartbeat_task())
-
-    def _stamp_receptions(self) -> bool:
-        if not (_KERNEL_STAMPS and isinstance(self.conn, mavutil.mavudp)):
-            return False
-        try:
-            self.conn.port.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS_NEW, 1)
-        except OSError:  # a kernel before 5.1
-            return False
-        return True
 
     def release(self, link: "MavlinkLink") -> None:
         """A link is done with the port; the last one closes it."""
@@ -241,13 +220,13 @@ class MavlinkPort:
             self._read_stream()
             return
         sock = self.conn.port
-        if self._stamped:  # the kernel's CLOCK_REALTIME stamps onto time.monotonic's clock
+        if self._stamped:  # the kernel's UNIX-time stamps onto time.monotonic's clock
             realtime_ahead_ns = time.time_ns() - time.monotonic_ns()
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
                 if self._stamped:
-                    data, ancillary, _, addr = sock.recvmsg(65535, _STAMP_SPACE)
-                    stamp = _kernel_stamp_ns(ancillary)
+                    data, ancillary, _, addr = sock.recvmsg(65535, rxtime.ANCILLARY_BYTES)
+                    stamp = rxtime.stamp_ns(ancillary)
                     self.rx_ns = time.monotonic_ns() if stamp is None else stamp - realtime_ahead_ns
                 else:
                     data, addr = sock.recvfrom(65535)
@@ -614,15 +593,6 @@ class MavlinkLink:
             finally:
                 self._params.pop(name, None)
         return False
-
-
-def _kernel_stamp_ns(ancillary) -> int | None:
-    """SO_TIMESTAMPNS_NEW's receive time (CLOCK_REALTIME ns) from recvmsg's ancillary data."""
-    for level, kind, data in ancillary:
-        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS_NEW and len(data) >= _TIMESPEC.size:
-            sec, nsec = _TIMESPEC.unpack_from(data)
-            return sec * 1_000_000_000 + nsec
-    return None
 
 
 def _pose_floats(pose: Pose) -> tuple[float, ...]:

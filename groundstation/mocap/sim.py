@@ -10,21 +10,17 @@ import asyncio
 import math
 import socket
 import struct
-import sys
 import time
 from typing import Callable, Sequence
 
 import numpy as np
 
+from groundstation import rxtime
 from groundstation.mocap.base import MocapStats, PoseQueue, body_names, split_address
 from groundstation.types import Pose
 
 HEADER = struct.Struct("<4sBBHIId3d4d")
 MAGIC, VERSION = b"GSMC", 1
-# Linux's SO_TIMESTAMPNS (Python's socket module does not export it); elsewhere: arrival = wake-up time
-SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux") else None)
-TIMESPEC = struct.Struct("@qq")  # struct timespec of SO_TIMESTAMPNS: seconds, nanoseconds (UNIX time)
-ANCILLARY_BYTES = socket.CMSG_SPACE(TIMESPEC.size)
 MAX_DATAGRAMS_PER_WAKEUP = 256  # a fleet's frame is one datagram per body
 RCVBUF_BYTES = 1 << 20
 # The capture times come on the UNIX clock and are mapped onto the monotonic one by their offset.
@@ -57,7 +53,7 @@ def parse(datagram: bytes) -> tuple[str, int, float, bool, np.ndarray, np.ndarra
 class SimMocap:
     """Listens on `address` for the bodies named (one, or a fleet's: see mocap.demux).
 
-    Each datagram's arrival is the kernel's receive timestamp (SO_TIMESTAMPNS), so the time a
+    Each datagram's arrival is the kernel's receive timestamp (groundstation/rxtime.py), so the time a
     frame waits in the socket while the loop is busy counts as latency, as it should.
     """
 
@@ -87,8 +83,7 @@ class SimMocap:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-            if SO_TIMESTAMPNS is not None:
-                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            rxtime.enable(sock)  # else: arrival = when read
             sock.bind(self.bind)
         except OSError:
             sock.close()
@@ -114,7 +109,7 @@ class SimMocap:
     def _read_datagrams(self) -> None:
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
-                data, ancdata, _, _ = self._sock.recvmsg(2048, ANCILLARY_BYTES)
+                data, ancdata, _, _ = self._sock.recvmsg(2048, rxtime.ANCILLARY_BYTES)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
@@ -124,11 +119,8 @@ class SimMocap:
             offset = self._offset_s
             if offset is None or abs(mono - unix - offset) > CLOCK_OFFSET_HOLD_S:
                 offset = self._offset_s = mono - unix
-            arrival_unix = unix
-            for level, kind, value in ancdata:
-                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= TIMESPEC.size:
-                    sec, nsec = TIMESPEC.unpack_from(value)
-                    arrival_unix = min(sec + 1e-9 * nsec, unix)
+            stamp_ns = rxtime.stamp_ns(ancdata)
+            arrival_unix = unix if stamp_ns is None else min(stamp_ns * 1e-9, unix)
             if self.relayed and len(data) >= RELAY_TRAILER.size:
                 magic, first_arrival = RELAY_TRAILER.unpack_from(data, len(data) - RELAY_TRAILER.size)
                 if magic == RELAY_MAGIC:

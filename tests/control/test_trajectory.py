@@ -1,6 +1,5 @@
 """Desired trajectories: continuous from rest, their derivatives consistent, the period kept."""
 
-import math
 
 import numpy as np
 import pytest

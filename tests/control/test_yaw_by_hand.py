@@ -3,8 +3,6 @@ the heading is held (lockstep against the simulator's physics and PX4-shaped rat
 
 import math
 
-import numpy as np
-import pytest
 
 from demo_helpers import scenario_config
 from lockstep import Lockstep

@@ -62,7 +62,7 @@ class Pair:
 
     def __init__(self, tmp: Path, gs_key: Path | None, sim_key: Path | None, sysid: int = 1):
         self.gs_port = free_udp_port()
-        cfg = gs_config.load(overrides=[f"link.heartbeat_timeout_s=3.0"])
+        cfg = gs_config.load(overrides=["link.heartbeat_timeout_s=3.0"])
         if gs_key is not None:
             cfg = cfg.replace("link", signing_key_file=str(gs_key))
         self.gs_cfg = cfg

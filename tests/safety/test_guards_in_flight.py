@@ -2,10 +2,8 @@
 that was not a push leaves no drift, the runaway guard, the noise-floor guard, and the windowed
 estimator watchdog with bursty outliers."""
 
-import dataclasses
 
 import numpy as np
-import pytest
 
 from groundstation import config
 from groundstation.types import Mode, Pose

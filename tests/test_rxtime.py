@@ -1,0 +1,33 @@
+"""Kernel receive times: a datagram read 20 ms after it arrived still says when it arrived."""
+
+import socket
+import time
+
+from groundstation import rxtime
+
+
+def test_a_datagram_read_late_carries_the_time_it_arrived():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        rx.bind(("127.0.0.1", 0))
+        if not rxtime.SUPPORTED:  # not Linux, or one of the machines that number the option otherwise
+            assert not rxtime.enable(rx)
+            return
+        assert rxtime.enable(rx)
+        before_ns = time.time_ns()
+        tx.sendto(b"x", rx.getsockname())
+        after_ns = time.time_ns()
+        time.sleep(0.02)
+        read_ns = time.time_ns()
+        data, ancillary, _, _ = rx.recvmsg(64, rxtime.ANCILLARY_BYTES)
+        stamp = rxtime.stamp_ns(ancillary)
+    assert data == b"x" and stamp is not None
+    assert before_ns - 1_000_000 <= stamp <= after_ns + 1_000_000  # on loopback it is queued by sendto
+    assert read_ns - stamp > 15_000_000
+
+
+def test_without_the_option_a_datagram_carries_no_stamp():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        rx.bind(("127.0.0.1", 0))
+        tx.sendto(b"x", rx.getsockname())
+        _, ancillary, _, _ = rx.recvmsg(64, rxtime.ANCILLARY_BYTES)
+    assert rxtime.stamp_ns(ancillary) is None
