@@ -88,6 +88,7 @@ class Runtime:
         self._asked_px4_land = False
         self._disarm_task: asyncio.Task | None = None
         self._was_flying = False
+        self._streaming_since_s: float | None = None  # the first setpoint sent to the connected vehicle
         self.ticks = 0
         self.latency = LatencyWindow()
         self._forward_odometry = cfg.link.forward_odometry and getattr(mocap, "forwards_as_vision", True)
@@ -170,7 +171,10 @@ class Runtime:
         """Stream setpoints, switch to OFFBOARD, arm, then shape the reference upwards.
         (Offboard first, then arm: this order also works on a PX4 without GPS.)"""
         await self.wait_for_pose()
-        await asyncio.sleep(STREAM_BEFORE_OFFBOARD_S)
+        # the stream runs from the first pose on (the ticks): by now, after the connect and the
+        # parameter reads, it has usually run long enough already
+        while self._streaming_since_s is None or time.monotonic() < self._streaming_since_s + STREAM_BEFORE_OFFBOARD_S:
+            await asyncio.sleep(0.05)
         deadline = time.monotonic() + self.cfg.mission.offboard_timeout_s
         while not await self.link.set_offboard():
             if time.monotonic() > deadline:
@@ -269,7 +273,8 @@ class Runtime:
         # (never the vehicle's own estimate back to it: _forward_odometry)
         forward = pose if pose is not None and self._forward_odometry else None
         if cmd is not None:
-            self.link.send(cmd, forward)
+            if self.link.send(cmd, forward) and self._streaming_since_s is None and self.link.status.connected:
+                self._streaming_since_s = now
         elif forward is not None:
             self.link.send_pose(forward)
         latency_s = math.nan

@@ -179,7 +179,7 @@ duration_s = 2.0
 force_n = [1.0, 0.0, 0.0]
 ramp_s = 0.2
 """
-PUSH_SHORT_DURATION_S = 22.0  # land 22 s after the daemon starts: take-off, identification, calibration, the push, a 6 s hold
+PUSH_SHORT_DURATION_S = 21.0  # land 21 s after the daemon starts: take-off, identification, calibration, the push, a 6 s hold
 
 
 def push_short_scenario(folder: Path) -> Path:

@@ -81,7 +81,7 @@ def test_link_loss_stops_commanding_until_the_operator_resumes(procs):
 def test_a_collision_is_not_a_push_and_the_geofence_is_a_soft_stop(procs):
     scenario = procs.scenario((12.0, 0.4, (8.0, 0.0, 0.0)), (17.0, 5.0, (1.5, 0.0, 0.0)), ramp_s=0.05)
     procs.sim("--scenario", str(scenario))
-    gs = procs.daemon("--set", "safety.geofence_max_ned_m=[1.5, 4.5, 0.0]", "--duration", "30")
+    gs = procs.daemon("--set", "safety.geofence_max_ned_m=[1.5, 4.5, 0.0]", "--duration", "29")
     wait_status(gs, in_position, 40)
     assert gs.wait(60) == 0
     time.sleep(1.5)

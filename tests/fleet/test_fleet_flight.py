@@ -35,7 +35,7 @@ def test_four_vehicles_fly_and_only_the_pushed_one_enters_interaction(procs, tmp
     procs.children.append(sim)
     assert sim.stdout.readline().startswith("sim-vehicle ready")
     daemon = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--json", "--duration", "21",
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--json", "--duration", "20",
          "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{procs.mocap_port}",
          "--set", f"log.dir='{tmp_path}'", *WEIGHED],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
@@ -98,7 +98,7 @@ def test_two_vehicles_on_one_shared_link_each_obey_their_own_sysid(procs, tmp_pa
     fleet.write_text(f'[link]\nurl = "udpin:127.0.0.1:{port}"\nforward_odometry = false\n'
                      '[[vehicles]]\nsysid = 1\nbody_name = "quad1"\n[[vehicles]]\nsysid = 2\nbody_name = "quad2"\n')
     daemon = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli", "daemon", "--config", str(fleet), "--json", "--duration", "14",
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--config", str(fleet), "--json", "--duration", "13",
          "--mocap", f"sim:127.0.0.1:{procs.mocap_port}", "--set", f"log.dir='{tmp_path}'"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     procs.children.append(daemon)

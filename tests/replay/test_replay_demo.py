@@ -25,7 +25,7 @@ KEYS = {"switches", "false_switches", "detect_delay_s", "noise_floor_n"}
 def demo(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("demo")
     res = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "demo", "--headless", "--scenario", "gentle", "--duration", "24",
+        [sys.executable, "-m", "groundstation.cli", "demo", "--headless", "--scenario", "gentle", "--duration", "23",
          "--mavlink-port", str(free_udp_port()), "--mocap-port", str(free_udp_port()), "--set", f"log.dir='{tmp}'"],
         capture_output=True, text=True, timeout=120, cwd=REPO)
     assert res.returncode == 0, res.stderr[-3000:]

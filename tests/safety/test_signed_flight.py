@@ -16,7 +16,7 @@ def test_demo_flies_signed_and_logs_a_signed_tlog(tmp_path):
     key = new_key(tmp_path)
     report = tmp_path / "report.json"
     res = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "demo", "--headless", "--scenario", "hover", "--duration", "16",
+        [sys.executable, "-m", "groundstation.cli", "demo", "--headless", "--scenario", "hover", "--duration", "15",
          "--signing-key", str(key), "--report", str(report), "--mavlink-port", str(free_udp_port()),
          "--mocap-port", str(free_udp_port()), "--set", f"log.dir='{tmp_path}'"],
         capture_output=True, text=True, timeout=120)
