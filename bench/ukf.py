@@ -141,10 +141,11 @@ def run(steps: int = 2000) -> dict:
     return out
 
 
-def loop_step_cost(steps: int = 2000, seed: int = 0) -> dict:
+def loop_step_cost(steps: int = 2000, seed: int = 0, idle_s: float = 0.0) -> dict:
     """Median and p99 (ms) of one ControlLoop.step, flown against the simulator on an injected
     clock as tests/lockstep.py does: take off, then `steps` ticks holding position, with a push of
-    a few newtons now and then so the admittance mode runs too."""
+    a few newtons now and then so the admittance mode runs too. With `idle_s` the process sleeps
+    that long before each timed tick, as the daemon's CPU idles between two mocap frames."""
     cfg, sim = config.load(), load_config(None)
     rng = np.random.default_rng(seed)
     vehicle_model, mocap, loop = Multicopter(sim), MocapModel(sim.mocap), ControlLoop(cfg)
@@ -157,6 +158,8 @@ def loop_step_cost(steps: int = 2000, seed: int = 0) -> dict:
 
     def tick(pose, t_s):
         vehicle.landed_state = LandedState.ON_GROUND if quad.on_ground else LandedState.IN_AIR
+        if idle_s and timed[0]:
+            time.sleep(idle_s)
         start = time.perf_counter()
         cmd = loop.step(pose, t_s, vehicle)
         if timed[0]:

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]  # the checkout: the processes run its code, whatever is installed
 
 
 from groundstation.tui.simproc import free_udp_port, free_udp_ports  # noqa: E402,F401  (the tests' one source of ports)
