@@ -173,7 +173,10 @@ class Runtime:
         await self.wait_for_pose()
         # the stream runs from the first pose on (the ticks): by now, after the connect and the
         # parameter reads, it has usually run long enough already
+        deadline = time.monotonic() + STREAM_BEFORE_OFFBOARD_S + self.cfg.mission.offboard_timeout_s
         while self._streaming_since_s is None or time.monotonic() < self._streaming_since_s + STREAM_BEFORE_OFFBOARD_S:
+            if time.monotonic() > deadline:
+                raise FlightError("no setpoint stream reached the vehicle")
             await asyncio.sleep(0.05)
         deadline = time.monotonic() + self.cfg.mission.offboard_timeout_s
         while not await self.link.set_offboard():
