@@ -1,7 +1,7 @@
 """The foundation's end-to-end flight (tests/e2e/test_demo_flight.py, same assertions) on the real
-peers: `--link mavsdk` (with `--mocap natnet`), and `--mocap qualisys | natnet | vehicle`, i.e. the
-simulated vehicle's pose through the real qtm-rt and natnet client libraries and its own telemetry. Two processes, real
-UDP/TCP on loopback. To save time the scenario is push_x shortened
+peers: `--link mavsdk --mocap natnet` (one flight for both), `--mocap qualisys` and `--mocap
+vehicle`, i.e. the simulated vehicle's pose through the real natnet and qtm-rt client libraries and
+its own telemetry. Two processes, real UDP/TCP on loopback. To save time the scenario is push_x shortened
 (procs.push_short_scenario); each report is also written to the test's tmp dir and printed.
 
 And the MAVSDK-only client (tests/peers/mavsdk_offboard_flight.py) flying the simulated vehicle.

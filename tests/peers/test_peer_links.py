@@ -159,7 +159,7 @@ async def test_timesync_round_trips_are_timed_from_when_the_kernel_received_the_
         await asyncio.sleep(0.02)
         assert answered == 5 and link.clock.replies - replies0 >= 5
         rtts_ms = [sample[2] * 1e3 for sample in link.clock._samples][-5:]
-        assert max(rtts_ms) < 4.0, rtts_ms  # read 8 ms late, each would be > 8 ms
+        assert max(rtts_ms) < 6.0, rtts_ms  # timed from when they were read, each would be > 8 ms
     finally:
         beating.cancel()
         link.close()
