@@ -3,7 +3,8 @@ loop got round to reading it (a tick in progress, a fleet's other vehicles).
 
 `enable(sock)` asks the kernel to stamp each datagram it queues; False where it cannot, and callers
 then take the time they read it. `stamp_ns(ancillary)` reads the stamp from `recvmsg(…,
-ANCILLARY_BYTES)`'s ancillary data: UNIX time (CLOCK_REALTIME) in ns, or None.
+ANCILLARY_BYTES)`'s ancillary data: UNIX time (CLOCK_REALTIME) in ns, or None;
+`arrival_unix_s(ancillary, read_unix_s)` is that stamp in s, or the read time without one.
 
 Linux's SO_TIMESTAMPNS_NEW (<asm-generic/socket.h>, Linux ≥ 5.1; Python's socket module exports no
 name for it) stamps as struct __kernel_timespec, two int64 on every architecture; before 5.1 there
@@ -46,3 +47,10 @@ def stamp_ns(ancillary) -> int | None:
             sec, nsec = _TIMESPEC.unpack_from(data)
             return sec * 1_000_000_000 + nsec
     return None
+
+
+def arrival_unix_s(ancillary, read_unix_s: float) -> float:
+    """When the datagram arrived (UNIX s): its stamp, never later than `read_unix_s`, when it was
+    read (a clock step between the two); `read_unix_s` where it carries none."""
+    stamp = stamp_ns(ancillary)
+    return read_unix_s if stamp is None else min(stamp * 1e-9, read_unix_s)

@@ -109,9 +109,7 @@ class MocapRelay:
                 return
             except OSError:
                 return
-            arrival, stamp_ns = time.time(), rxtime.stamp_ns(ancdata)
-            if stamp_ns is not None:
-                arrival = min(stamp_ns * 1e-9, arrival)
+            arrival = rxtime.arrival_unix_s(ancdata, time.time())
             to = self.fallback
             if len(data) >= HEADER.size:
                 name_len = int.from_bytes(data[6:8], "little")

@@ -1,6 +1,7 @@
 """Kernel receive times: a datagram read 20 ms after it arrived still says when it arrived."""
 
 import socket
+import struct
 import time
 
 from groundstation import rxtime
@@ -31,3 +32,10 @@ def test_without_the_option_a_datagram_carries_no_stamp():
         tx.sendto(b"x", rx.getsockname())
         _, ancillary, _, _ = rx.recvmsg(64, rxtime.ANCILLARY_BYTES)
     assert rxtime.stamp_ns(ancillary) is None
+
+
+def test_the_arrival_is_the_stamp_but_never_after_the_read():
+    stamped = [(socket.SOL_SOCKET, rxtime.SO_TIMESTAMPNS_NEW, struct.pack("=qq", 100, 500_000_000))]
+    assert rxtime.arrival_unix_s(stamped, 101.0) == 100.5
+    assert rxtime.arrival_unix_s(stamped, 100.2) == 100.2  # the clock stepped back between the two
+    assert rxtime.arrival_unix_s([], 101.0) == 101.0

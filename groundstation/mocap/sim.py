@@ -119,8 +119,7 @@ class SimMocap:
             offset = self._offset_s
             if offset is None or abs(mono - unix - offset) > CLOCK_OFFSET_HOLD_S:
                 offset = self._offset_s = mono - unix
-            stamp_ns = rxtime.stamp_ns(ancdata)
-            arrival_unix = unix if stamp_ns is None else min(stamp_ns * 1e-9, unix)
+            arrival_unix = rxtime.arrival_unix_s(ancdata, unix)
             if self.relayed and len(data) >= RELAY_TRAILER.size:
                 magic, first_arrival = RELAY_TRAILER.unpack_from(data, len(data) - RELAY_TRAILER.size)
                 if magic == RELAY_MAGIC:
