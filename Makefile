@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
-	$(PY) -c 'import groundstation.estimation.kernel, groundstation.control.position, sim_bridge.kernel'  # numba compiles the estimator's steps, the position law and the simulator's inner loop into its cache once
+	$(PY) -c 'import groundstation.estimation.kernel, groundstation.control.position, groundstation.identification.flight_id, sim_bridge.kernel'  # numba compiles the estimator's steps, the position law, the identification's fits and the simulator's inner loop into its cache once
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
+from numba import njit
 
 from groundstation import frames
 from groundstation.control.position import Reference
@@ -119,12 +119,13 @@ def fit(samples: Samples, mass_kg: float, hover_thrust: float, model_gain_m_s2: 
     v = _resample(grid, t, np.asarray(samples.velocity_ned_m_s))
     f = _resample(grid, t, np.asarray(samples.force_ned_n))
     du = _resample(grid, t, np.asarray(samples.thrust_norm)[:, None])[:, 0] - hover_thrust
+    f_axes = [np.ascontiguousarray(f[:, i]) for i in range(3)]  # _lsq takes contiguous vectors
     best = None
     for lag in LAGS_S:
         k = int(round(lag / GRID_DT_S))
-        fits = [_lsq(f[k:, i], np.column_stack([v[: len(v) - k, i], np.ones(len(v) - k)])) for i in range(2)]
+        fits = [_lsq(f_axes[i][k:], np.column_stack([v[: len(v) - k, i], np.ones(len(v) - k)])) for i in range(2)]
         z_cols = [v[: len(v) - k, 2], mass_kg * du[: len(du) - k], np.ones(len(v) - k)]
-        fits.append(_lsq(f[k:, 2], np.column_stack(z_cols)))
+        fits.append(_lsq(f_axes[2][k:], np.column_stack(z_cols)))
         sse = sum(r[2] for r in fits)
         if best is None or sse < best[0]:
             best = (sse, lag, fits)
@@ -145,13 +146,19 @@ def _resample(grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray
     return np.column_stack([np.interp(grid, t, values[:, i]) for i in range(values.shape[1])])
 
 
-def _lsq(y: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+# Compiled, as _output_error_sse: a fleet that took off together ends its moves on the same tick,
+# and each fit runs inside its vehicle's tick (numpy's lstsq and pinv, ~0.1 ms a call on a 3-column
+# system, were a third of the ~10 ms a fit took in Python; 16 vehicles of one worker then stalled
+# its ticks past the mocap-loss failsafe). The same LAPACK routines (gelsd, SVD) with numpy's
+# default cut-offs; tests/control/test_flight_id.py holds them to numpy's.
+@njit("Tuple((f8[::1], f8[::1], f8))(f8[::1], f8[:, ::1])", cache=True)
+def _lsq(y, A):
     """(coefficients, their 1-σ from the residual, residual sum of squares)."""
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    coef = np.linalg.lstsq(A, y, rcond=np.finfo(np.float64).eps * max(A.shape[0], A.shape[1]))[0]
     resid = y - A @ coef
-    dof = max(len(y) - A.shape[1], 1)
-    sse = float(resid @ resid)
-    cov = np.linalg.pinv(A.T @ A) * sse / dof
+    dof = max(A.shape[0] - A.shape[1], 1)
+    sse = resid @ resid
+    cov = np.linalg.pinv(A.T @ A) * (sse / dof)
     return coef, np.sqrt(np.maximum(np.diag(cov), 0.0)), sse
 
 
@@ -193,19 +200,41 @@ def _best(sse: np.ndarray | None, meas: np.ndarray) -> tuple[float | None, float
 
 
 def _sse_grid(cmd: np.ndarray, meas: np.ndarray) -> np.ndarray | None:
-    """The output error's sum of squares over (RATE_DELAYS_S × RATE_T_S); None: not excited.
-    Each candidate T filters every delayed command at once (scipy's lfilter, one call per T)."""
+    """The output error's sum of squares over (RATE_DELAYS_S × RATE_T_S); None: not excited."""
     if np.max(np.abs(cmd)) < MIN_RATE_EXCITATION_RAD_S:
         return None
-    n = len(cmd)
-    shifts = np.round(RATE_DELAYS_S / GRID_DT_S).astype(int)
-    padded = np.concatenate([np.full(shifts.max(), cmd[0]), cmd])
-    delayed = np.stack([padded[shifts.max() - k: shifts.max() - k + n] for k in shifts])  # (delays, n)
-    sse = np.empty((len(shifts), len(RATE_T_S)))
-    for k, decay in enumerate(np.exp(-GRID_DT_S / RATE_T_S)):  # w[j] = decay·w[j−1] + (1 − decay)·u[j]
-        zi = np.full((len(shifts), 1), decay * meas[0])
-        w, _ = signal.lfilter([1.0 - decay], [1.0, -decay], delayed, axis=1, zi=zi)
-        sse[:, k] = np.sum((w - meas) ** 2, axis=1)
+    return _output_error_sse(np.ascontiguousarray(cmd, np.float64), np.ascontiguousarray(meas, np.float64),
+                             _RATE_SHIFTS, _RATE_DECAYS)
+
+
+_RATE_SHIFTS = np.round(RATE_DELAYS_S / GRID_DT_S).astype(np.int64)
+_RATE_DECAYS = np.exp(-GRID_DT_S / RATE_T_S)
+
+
+@njit("f8[:, ::1](f8[::1], f8[::1], i8[::1], f8[::1])", cache=True)
+def _output_error_sse(cmd, meas, shifts, decays):
+    """sse[i, k] = Σ_j (w[j] − meas[j])² of the first-order response to the command delayed by
+    shifts[i] grid steps (held at cmd[0] before the start), w[j] = (1 − decays[k])·u[j] +
+    decays[k]·w[j − 1] from w[−1] = meas[0]: scipy's lfilter([1 − d], [1, −d], zi = d·meas[0]) in
+    its order of operations, the delays side by side (one pass over the samples per T), 40 × 9
+    responses in ~0.2 ms where lfilter's 40 calls took ~3 ms."""
+    n, m = cmd.size, shifts.size
+    sse = np.empty((m, decays.size))
+    z, acc = np.empty(m), np.empty(m)
+    for k in range(decays.size):
+        d = decays[k]
+        b = 1.0 - d
+        z[:] = d * meas[0]
+        acc[:] = 0.0
+        for j in range(n):
+            mj = meas[j]
+            for i in range(m):
+                shift = shifts[i]
+                w = b * (cmd[j - shift] if j >= shift else cmd[0]) + z[i]
+                z[i] = d * w
+                e = w - mj
+                acc[i] += e * e
+        sse[:, k] = acc
     return sse
 
 

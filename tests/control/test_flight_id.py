@@ -85,3 +85,36 @@ def test_torque_compensation_passes_a_bias_and_not_a_transient():
         outs.append(comp.update(0.01, np.array([0.0, 0.0, 0.9 * np.sin(2 * np.pi * 2 * k * 0.01)]))[2])
     assert max(abs(v) for v in outs) <= 0.1  # never beyond the clip ...
     assert np.ptp(outs[-100:]) / 2 < 0.08  # ... and once settled a 1 s low-pass passes less than a tenth
+
+
+def test_the_compiled_rate_grid_is_scipys_lfilter():
+    """_output_error_sse against the filter it replaced (scipy's lfilter per candidate T)."""
+    from scipy import signal
+
+    rng = np.random.default_rng(3)
+    cmd, meas = rng.normal(0, 0.4, 300), rng.normal(0, 0.4, 300)
+    n, shifts = len(cmd), flight_id._RATE_SHIFTS
+    padded = np.concatenate([np.full(shifts.max(), cmd[0]), cmd])
+    delayed = np.stack([padded[shifts.max() - k: shifts.max() - k + n] for k in shifts])
+    want = np.empty((len(shifts), len(flight_id.RATE_T_S)))
+    for k, decay in enumerate(flight_id._RATE_DECAYS):
+        w, _ = signal.lfilter([1.0 - decay], [1.0, -decay], delayed, axis=1, zi=np.full((len(shifts), 1), decay * meas[0]))
+        want[:, k] = np.sum((w - meas) ** 2, axis=1)
+    np.testing.assert_allclose(flight_id._sse_grid(cmd, meas), want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("collinear", [False, True])
+def test_the_compiled_least_squares_are_numpys(collinear):
+    """_lsq against numpy's lstsq and pinv, also where a regressor is not excited (a thrust that
+    never left hover: its column a multiple of the constant's, rank-deficient)."""
+    rng = np.random.default_rng(4)
+    A = np.column_stack([rng.normal(0, 1, 200), np.full(200, 0.3) if collinear else rng.normal(0, 1, 200), np.ones(200)])
+    y = A @ np.array([0.4, -2.0, 0.1]) + rng.normal(0, 0.05, 200)
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    resid = y - A @ coef
+    sse = float(resid @ resid)
+    sigma = np.sqrt(np.maximum(np.diag(np.linalg.pinv(A.T @ A) * sse / (len(y) - 3)), 0.0))
+    got = flight_id._lsq(y, A)
+    np.testing.assert_allclose(got[0], coef, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got[1], sigma, rtol=1e-6, atol=1e-12)
+    assert got[2] == pytest.approx(sse, rel=1e-9)
