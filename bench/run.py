@@ -50,6 +50,7 @@ def run(quick: bool, say=print) -> dict:
     # one vehicle at 100 Hz was just measured: reuse it rather than fly it again
     fleets = [r for r in latency if r["mocap_rate_hz"] == scale.RATE_HZ] + scale.run(
         plan["window_s"], [n for n in sizes if n != 1])
+    fleets += scale.run_realtime(plan["window_s"], [n for n in scale.REALTIME_SIZES if n in sizes])
     say(scale.table(fleets))
     say(f"[4/4] tick latency with the TUI attached and repainting, beside headless, one flight, "
         f"{2 * plan['tui_cycles'] + 1} windows of {plan['window_s']:.0f} s ...")
@@ -66,6 +67,9 @@ def run(quick: bool, say=print) -> dict:
         "tick_p99_ms_200hz_polling": polling.get("tick_p99_ms"),
         "cpu_ms_per_vehicle_tick_polling": polling.get("cpu_ms_per_vehicle_tick"),
         "scale": fleets, "max_vehicles_100hz": scale.max_vehicles(fleets),
+        # the same with the daemon and its workers under SCHED_FIFO (None: this user may not)
+        "max_vehicles_100hz_realtime": (scale.max_vehicles(fleets, "fifo")
+                                        if any(r.get("sched") == "fifo" for r in fleets) else None),
         "tui_attached": attached, "tui_p99_ratio": tui_attached.p99_ratio(attached),
     }
 
@@ -97,7 +101,9 @@ def targets(result: dict) -> list[str]:
            else "NOT met (the flight did not reach hover)") + polling("cpu_ms_per_vehicle_tick_polling", TARGET_CPU_MS),
         f"- ≥ 32 vehicles at 100 Hz each from one daemon on this machine, simulators included: "
         f"{verdict(result['max_vehicles_100hz'] >= 32)} "
-        f"(largest N measured holding 100 Hz with p99 < 5 ms: {result['max_vehicles_100hz']})",
+        f"(largest N measured holding 100 Hz with p99 < 5 ms: {result['max_vehicles_100hz']})"
+        + ("" if (rt := result.get("max_vehicles_100hz_realtime")) is None
+           else f"; with [host] realtime_priority = 1: {verdict(rt >= 32)} ({rt})"),
         f"- p99 tick latency with the TUI attached and repainting within {tui_attached.TARGET_P99_RATIO:g}× of "
         f"headless, side by side in one flight: "
         + (f"{verdict(ratio <= tui_attached.TARGET_P99_RATIO)} ({result['tui_attached']['tui']['p99_ms']:.3f} vs "

@@ -191,6 +191,7 @@ class LogConfig:
 @dataclass(frozen=True)
 class HostConfig:
     cpu_latency_us: int = _range(-1, 100000)  # -1 = leave the CPUs' idle states alone; host.py
+    realtime_priority: int = _range(0, 99)  # SCHED_FIFO priority of the daemon and its workers; 0 = normal; host.py
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import signal
 import sys
 import time
@@ -26,7 +27,7 @@ from groundstation.config import Config
 from groundstation.control_socket import ControlServer, default_path
 from groundstation.fleet import Fleet, build
 from groundstation.flightlog import FlightLog
-from groundstation.host import request_cpu_latency
+from groundstation.host import request_cpu_latency, request_realtime
 from groundstation.lines import LineWriter
 from groundstation.runtime import FlightError
 
@@ -64,6 +65,9 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
         request, line = request_cpu_latency(cfg.host.cpu_latency_us)
         if line:
             _print_event(0, line)
+    line = request_realtime(cfg.host.realtime_priority)  # per process: the parent relays, each worker ticks
+    if line:
+        _print_event(0, line if opts.worker_of == 0 else f"worker pid {os.getpid()}: {line}")
     try:
         if opts.workers > 1 and len(cfg.vehicles) > 1:
             from groundstation import workers

@@ -32,6 +32,12 @@ def test_holding_100_hz_needs_every_vehicle_at_rate_and_p99_below_5_ms():
     assert [scale.holds(r) for r in rows] == [True, True, False, False]
     assert scale.max_vehicles(rows) == 4
     assert scale.max_vehicles(rows[2:]) == 0
+    # a fleet flown under SCHED_FIFO counts for that scheduling only, and its row says so
+    fifo = [dict(rows[0], vehicles=16, sched="fifo", workers=2, rate_hz_mean=100.0, tick_p50_ms=1.0, tick_max_ms=3.0,
+                 cpu_percent=100.0, sim_cpu_percent=30.0, sim_processes=1)]
+    assert scale.max_vehicles(rows + fifo) == 4 and scale.max_vehicles(rows + fifo, "fifo") == 16
+    text = scale.table(fifo)
+    assert " 16 | fifo   |" in text and "under SCHED_FIFO: 16" in text
 
 
 def test_the_report_names_the_machine_the_command_and_each_target():

@@ -71,12 +71,13 @@ def _worker_pids(tmp_path) -> dict[int, int]:
 
 def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_others_flying(procs, tmp_path):
     """(SIGINT landing all vehicles with exit 0 under workers: tests/fleet/test_fleet_flight.py.)
-    With [host] cpu_latency_us set, the fleet's parent alone holds the CPU-latency request."""
+    With [host] cpu_latency_us set, the fleet's parent alone holds the CPU-latency request; with
+    [host] realtime_priority, each of its processes runs under SCHED_FIFO (where this user may)."""
     before = _cpu_latency_target()
-    daemon, seen = _fly(procs, tmp_path, "--set", "host.cpu_latency_us=0")
+    daemon, seen = _fly(procs, tmp_path, "--set", "host.cpu_latency_us=0", "--set", "host.realtime_priority=1")
     assert sorted(seen) == [1, 2, 3, 4]  # every vehicle's status line comes out of the one daemon
-    asked = [line for line in (tmp_path / "daemon.err").read_text().splitlines() if "cpu_latency_us" in line
-             or "CPU wake-up latency" in line]
+    lines = (tmp_path / "daemon.err").read_text().splitlines()
+    asked = [line for line in lines if "cpu_latency_us" in line or "CPU wake-up latency" in line]
     assert len(asked) == 1, asked  # the parent's; the workers ask nothing
     if "held at 0 µs" in asked[0]:
         assert _cpu_latency_target() == 0  # the kernel has it
@@ -84,6 +85,12 @@ def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_oth
         assert "not opened" in asked[0] and before is None
     pids = _worker_pids(tmp_path)
     assert sorted(pids) == [1, 2] and len({daemon.pid, *pids.values()}) == 3
+    realtime = [line for line in lines if "real-time priority" in line or "realtime_priority" in line]
+    assert len(realtime) == 3, realtime  # the parent's, and each worker's for itself
+    assert sum(f"worker pid {pid}:" in line for line in realtime for pid in pids.values()) == 2
+    held = all("SCHED_FIFO" in line for line in realtime)
+    for pid in (daemon.pid, *pids.values()):
+        assert os.sched_getscheduler(pid) == (os.SCHED_FIFO | os.SCHED_RESET_ON_FORK if held else os.SCHED_OTHER)
     # each worker is a daemon of its own: its own vehicles' links and flight logs
     for pid in pids.values():
         assert os.path.exists(f"/proc/{pid}")
