@@ -119,17 +119,11 @@ def fit(samples: Samples, mass_kg: float, hover_thrust: float, model_gain_m_s2: 
     v = _resample(grid, t, np.asarray(samples.velocity_ned_m_s))
     f = _resample(grid, t, np.asarray(samples.force_ned_n))
     du = _resample(grid, t, np.asarray(samples.thrust_norm)[:, None])[:, 0] - hover_thrust
-    f_axes = [np.ascontiguousarray(f[:, i]) for i in range(3)]  # _lsq takes contiguous vectors
-    best = None
-    for lag in LAGS_S:
-        k = int(round(lag / GRID_DT_S))
-        fits = [_lsq(f_axes[i][k:], np.column_stack([v[: len(v) - k, i], np.ones(len(v) - k)])) for i in range(2)]
-        z_cols = [v[: len(v) - k, 2], mass_kg * du[: len(du) - k], np.ones(len(v) - k)]
-        fits.append(_lsq(f_axes[2][k:], np.column_stack(z_cols)))
-        sse = sum(r[2] for r in fits)
-        if best is None or sse < best[0]:
-            best = (sse, lag, fits)
-    _, lag, fits = best
+    lags_k = np.round(LAGS_S / GRID_DT_S).astype(np.int64)
+    coefs, sigmas, sse = _lag_fits(f, v, np.ascontiguousarray(du), float(mass_kg), lags_k)
+    best = int(np.argmin(sse))  # the first of equals, as a strict "better than the best so far"
+    lag = LAGS_S[best]
+    fits = [(coefs[best, i], sigmas[best, i]) for i in range(3)]
     drag = tuple(-float(c[0][0]) for c in fits)
     drag_sigma = tuple(float(c[1][0]) for c in fits)
     excited = np.ptp(du) > 0.02
@@ -160,6 +154,31 @@ def _lsq(y, A):
     sse = resid @ resid
     cov = np.linalg.pinv(A.T @ A) * (sse / dof)
     return coef, np.sqrt(np.maximum(np.diag(cov), 0.0)), sse
+
+
+@njit("Tuple((f8[:, :, ::1], f8[:, :, ::1], f8[::1]))(f8[:, ::1], f8[:, ::1], f8[::1], f8, i8[::1])", cache=True)
+def _lag_fits(f, v, du, mass_kg, lags_k):
+    """Per candidate lag k (grid steps): f̂_x, f̂_y against (v, 1) and f̂_z against (v_z, m·Δu, 1),
+    the regressors k steps earlier; each fit's coefficients and 1-σ (zero-padded to 3) and the
+    lag's summed residual."""
+    n, L = f.shape[0], lags_k.size
+    coefs, sigmas, total = np.zeros((L, 3, 3)), np.zeros((L, 3, 3)), np.empty(L)
+    for j in range(L):
+        k = lags_k[j]
+        m = n - k
+        sse = 0.0
+        for axis in range(3):
+            A = np.empty((m, 3 if axis == 2 else 2))
+            A[:, 0] = v[:m, axis]
+            if axis == 2:
+                A[:, 1] = mass_kg * du[:m]
+            A[:, A.shape[1] - 1] = 1.0
+            c, sigma, e = _lsq(np.ascontiguousarray(f[k:, axis]), A)
+            coefs[j, axis, :c.size] = c
+            sigmas[j, axis, :c.size] = sigma
+            sse += e
+        total[j] = sse
+    return coefs, sigmas, total
 
 
 def measured_rates(t_s: np.ndarray, q: np.ndarray, span: int = 2) -> tuple[np.ndarray, np.ndarray]:
