@@ -54,6 +54,10 @@ TAKEOFF_DONE_M = 0.2  # close enough to start calibrating: calibration removes t
 LIFTOFF_REF_HEIGHT_M = 0.2  # when the reference is this high and the vehicle still down, raise thrust
 HOVER_SEARCH_PER_S = 0.1  # how fast the hover-thrust guess grows while the vehicle will not lift
 FORCE_SETTLE_S = 0.3  # after lift-off, before the force estimate is read as thrust-model error
+# A fleet takes off together, so its vehicles would end their identification moves on one tick and a
+# worker would fit them all there (~2 ms each hot, 4-5 in a loaded worker: 16 of them held its ticks
+# past the mocap coast); each sysid settles this much longer than the one before, a frame apart.
+FIT_STAGGER_S, FIT_STAGGER_SLOTS = 0.01, 32
 NOISE_SKIP_S = 0.5  # the start of the calibration, where the estimate still settles, is not noise
 MIN_IMU_SAMPLES = 50  # accelerometer samples of the hover calibration it takes to measure their noise
 MIN_ACCEL_SIGMA_M_S2 = 0.01  # a measured noise is never taken for less (a still, noiseless IMU in a test)
@@ -432,7 +436,8 @@ class ControlLoop:
             self.admittance.track(ref)
             cmd = self._last_cmd
             self._ident_samples.tick(now_s, st.velocity_ned_m_s, force, cmd.thrust_norm, cmd.rates_frd_rad_s)
-            if now_s - self._ident.t0_s >= self._ident.duration_s + flight_id.SETTLE_S:
+            settle_s = flight_id.SETTLE_S + FIT_STAGGER_S * (self.cfg.vehicle.sysid % FIT_STAGGER_SLOTS)
+            if now_s - self._ident.t0_s >= self._ident.duration_s + settle_s:
                 self._finish_identification(now_s)
                 self._calib = []
                 self._phase_t0 = now_s

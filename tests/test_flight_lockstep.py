@@ -123,3 +123,18 @@ def test_a_steady_force_from_before_the_calibration_is_held_against_not_followed
     assert "interaction" not in set(a["mode"][start:])
     error_m = a["p_true"][start:, 0] - a["ref"][start:, 0]
     assert abs(error_m.mean()) < 0.02 and np.abs(a["ref"][start:, 0] - a["ref"][start, 0]).max() < 1e-9
+
+
+def test_a_fleet_fits_its_identification_moves_a_frame_apart():
+    """Vehicles that took off together end their identification moves on one tick: each sysid
+    settles FIT_STAGGER_S longer than the one before, so a worker fits them a mocap frame apart."""
+    from groundstation.loop import FIT_STAGGER_S
+
+    fitted = {}
+    for sysid in (1, 4):
+        ls = Lockstep(config.load(overrides=[f"vehicle.sysid={sysid}"]), load_config())
+        ls.take_off_and_settle()
+        events = ls.loop.events
+        start = next(t for t, text in events if text.startswith("identifying"))
+        fitted[sysid] = next(t for t, text in events if text.startswith("identified")) - start
+    assert fitted[4] - fitted[1] == pytest.approx(3 * FIT_STAGGER_S, abs=0.011)  # within one 100 Hz frame
