@@ -236,7 +236,7 @@ def _output_error_sse(cmd, meas, shifts, decays):
     shifts[i] grid steps (held at cmd[0] before the start), w[j] = (1 − decays[k])·u[j] +
     decays[k]·w[j − 1] from w[−1] = meas[0]: scipy's lfilter([1 − d], [1, −d], zi = d·meas[0]) in
     its order of operations, the delays side by side (one pass over the samples per T), 40 × 9
-    responses in ~0.2 ms where lfilter's 40 calls took ~3 ms."""
+    responses in ~0.2 ms where lfilter's 40 calls took ~2 ms."""
     n, m = cmd.size, shifts.size
     sse = np.empty((m, decays.size))
     z, acc = np.empty(m), np.empty(m)

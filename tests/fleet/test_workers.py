@@ -71,13 +71,12 @@ def _worker_pids(tmp_path) -> dict[int, int]:
 
 def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_others_flying(procs, tmp_path):
     """(SIGINT landing all vehicles with exit 0 under workers: tests/fleet/test_fleet_flight.py.)
-    With [host] cpu_latency_us set, the fleet's parent alone holds the CPU-latency request; with
-    [host] realtime_priority, each of its processes runs under SCHED_FIFO (where this user may)."""
+    With [host] cpu_latency_us set, the fleet's parent alone holds the CPU-latency request."""
     before = _cpu_latency_target()
-    daemon, seen = _fly(procs, tmp_path, "--set", "host.cpu_latency_us=0", "--set", "host.realtime_priority=1")
+    daemon, seen = _fly(procs, tmp_path, "--set", "host.cpu_latency_us=0")
     assert sorted(seen) == [1, 2, 3, 4]  # every vehicle's status line comes out of the one daemon
-    lines = (tmp_path / "daemon.err").read_text().splitlines()
-    asked = [line for line in lines if "cpu_latency_us" in line or "CPU wake-up latency" in line]
+    asked = [line for line in (tmp_path / "daemon.err").read_text().splitlines() if "cpu_latency_us" in line
+             or "CPU wake-up latency" in line]
     assert len(asked) == 1, asked  # the parent's; the workers ask nothing
     if "held at 0 µs" in asked[0]:
         assert _cpu_latency_target() == 0  # the kernel has it
@@ -85,12 +84,6 @@ def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_oth
         assert "not opened" in asked[0] and before is None
     pids = _worker_pids(tmp_path)
     assert sorted(pids) == [1, 2] and len({daemon.pid, *pids.values()}) == 3
-    realtime = [line for line in lines if "real-time priority" in line or "realtime_priority" in line]
-    assert len(realtime) == 3, realtime  # the parent's, and each worker's for itself
-    assert sum(f"worker pid {pid}:" in line for line in realtime for pid in pids.values()) == 2
-    held = all("SCHED_FIFO" in line for line in realtime)
-    for pid in (daemon.pid, *pids.values()):
-        assert os.sched_getscheduler(pid) == (os.SCHED_FIFO | os.SCHED_RESET_ON_FORK if held else os.SCHED_OTHER)
     # each worker is a daemon of its own: its own vehicles' links and flight logs
     for pid in pids.values():
         assert os.path.exists(f"/proc/{pid}")
@@ -142,3 +135,35 @@ def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_oth
         log = flightlog.read(next(tmp_path.glob(f"flight-*-v{k}.csv")))
         t = np.array(log["t_s"])
         assert t[-1] > killed_at + 8.0 and log["mode"][-1] == "landed"
+
+
+def test_each_process_of_a_fleet_runs_under_the_realtime_priority_asked(tmp_path):
+    """[host] realtime_priority: the parent and each worker under SCHED_FIFO, each asking for itself
+    (where this user may; else each says it was refused). No vehicle answers here, so the processes
+    wait idle for a heartbeat (3 s) while their policies are read: a fleet flying under SCHED_FIFO
+    would hold the CPUs ahead of the tests that run beside this one."""
+    base = free_udp_ports(3)
+    err = tmp_path / "daemon.err"
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", "2", "--workers", "2",
+         "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{base + 2}",
+         "--set", f"log.dir='{tmp_path}'", "--set", "host.realtime_priority=1"],
+        stdout=subprocess.DEVNULL, stderr=open(err, "w"), text=True, cwd=REPO)
+    try:
+        deadline = time.monotonic() + 30.0
+        lines: list[str] = []
+        while time.monotonic() < deadline:
+            lines = [line for line in err.read_text().splitlines() if "real-time priority" in line or "realtime_priority" in line]
+            if len(lines) == 3:
+                break
+            time.sleep(0.05)
+        assert len(lines) == 3, err.read_text()  # the parent's, and each worker's for itself
+        pids = _worker_pids(tmp_path)
+        assert sorted(pids) == [1, 2] and all(f"worker pid {pid}:" in "\n".join(lines) for pid in pids.values())
+        held = all("SCHED_FIFO" in line for line in lines)
+        assert held or all("refused" in line for line in lines), lines
+        policies = [os.sched_getscheduler(pid) for pid in (daemon.pid, *pids.values())]
+        assert policies == [os.SCHED_FIFO | os.SCHED_RESET_ON_FORK if held else os.SCHED_OTHER] * 3
+    finally:
+        daemon.send_signal(signal.SIGINT)
+        daemon.wait(30)
