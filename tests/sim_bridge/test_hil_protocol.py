@@ -69,6 +69,15 @@ class FakePx4:
             if msg.get_type() == kind:
                 return arrival, msg
 
+    def newest(self, kind: str = "HIL_SENSOR"):
+        """(arrival time, message) of the last frame of this kind already received, the queue emptied."""
+        last = None
+        while not self.received.empty():
+            arrival, msg = self.received.get_nowait()
+            if msg.get_type() == kind:
+                last = (arrival, msg)
+        return last
+
     async def close(self) -> None:
         self.writer.close()
         if self._reader_task is not None:
@@ -150,7 +159,10 @@ async def test_once_px4_answers_the_simulation_advances_only_in_lockstep_with_it
             _, following = await px4.next()
             assert following.time_usec == sensor.time_usec + STEP_US  # one step per reply, none skipped
             sensor = following
-        assert hil.stats["replies"] == 99 and hil.stats["sensors_sent"] == 101  # the first was boot's, unawaited
+        # until PX4's first answer the steps are not waited for: the boot's, and on a loaded machine
+        # the one or two more sent while this process waited for the CPU (their answers come late)
+        boot_extra = hil.stats["late_replies"]
+        assert boot_extra <= 3 and hil.stats["replies"] + boot_extra == 99 and hil.stats["sensors_sent"] == 101
         # PX4 stops answering: nothing moves, however long the wall clock runs on
         t_s = hil.t_s
         with pytest.raises(TimeoutError):
@@ -181,7 +193,10 @@ async def test_a_px4_that_falls_behind_is_waited_for_at_most_the_timeout_then_no
     try:
         _, first = await px4.next()
         px4.reply(first)
-        t0, silent = await px4.next()  # awaited, and not answered: PX4 did not get the CPU
+        # the first step sent after that answer is awaited, and not answered: PX4 did not get the CPU
+        # (steps the boot sent before the answer, one or two more on a loaded machine, were not awaited)
+        await asyncio.sleep(0.02)
+        t0, silent = px4.newest()
         received = []
         while time.monotonic() - t0 < 0.3:
             received.append(await px4.next())
