@@ -196,7 +196,7 @@ async def test_a_px4_that_falls_behind_is_waited_for_at_most_the_timeout_then_no
         # the first step sent after that answer is awaited, and not answered: PX4 did not get the CPU
         # (steps the boot sent before the answer, one or two more on a loaded machine, were not awaited)
         await asyncio.sleep(0.02)
-        t0, silent = px4.newest()
+        t0, silent = px4.newest() or await px4.next()
         received = []
         while time.monotonic() - t0 < 0.3:
             received.append(await px4.next())
