@@ -68,8 +68,7 @@ def run(quick: bool, say=print) -> dict:
         "cpu_ms_per_vehicle_tick_polling": polling.get("cpu_ms_per_vehicle_tick"),
         "scale": fleets, "max_vehicles_100hz": scale.max_vehicles(fleets),
         # the same with the daemon and its workers under SCHED_FIFO (None: this user may not)
-        "max_vehicles_100hz_realtime": (scale.max_vehicles(fleets, "fifo")
-                                        if any(r.get("sched") == "fifo" for r in fleets) else None),
+        "max_vehicles_100hz_realtime": scale.max_vehicles_realtime(fleets),
         "tui_attached": attached, "tui_p99_ratio": tui_attached.p99_ratio(attached),
     }
 

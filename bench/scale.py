@@ -50,6 +50,11 @@ def max_vehicles(rows: list[dict], sched: str = "normal") -> int:
     return max((r["vehicles"] for r in rows if holds(r) and r.get("sched", "normal") == sched), default=0)
 
 
+def max_vehicles_realtime(rows: list[dict]) -> int | None:
+    """max_vehicles under SCHED_FIFO; None where no fleet was flown under it (this user may not)."""
+    return max_vehicles(rows, "fifo") if any(r.get("sched") == "fifo" for r in rows) else None
+
+
 def table(rows: list[dict]) -> str:
     lines = ["  N | sched  | workers | rate Hz min / mean | p50 ms | p99 ms | max ms | daemon CPU % | CPU ms/vehicle-tick "
              "| sim CPU % (procs) | holds",
@@ -64,8 +69,9 @@ def table(rows: list[dict]) -> str:
                      f"| {r['tick_p50_ms']:6.3f} | {r['tick_p99_ms']:6.3f} | {r['tick_max_ms']:6.2f} | {r['cpu_percent']:12.1f} "
                      f"| {r.get('cpu_ms_per_vehicle_tick', float('nan')):19.3f} "
                      f"| {r['sim_cpu_percent']:8.1f} ({r['sim_processes']})     | {'yes' if holds(r) else 'no'}")
+    realtime = max_vehicles_realtime(rows)
     lines.append(f"largest N holding {RATE_HZ:.0f} Hz with p99 < {HOLDS_P99_MS:g} ms: {max_vehicles(rows)}"
-                 + (f"; under SCHED_FIFO: {max_vehicles(rows, 'fifo')}" if any(r.get("sched") == "fifo" for r in rows) else ""))
+                 + ("" if realtime is None else f"; under SCHED_FIFO: {realtime}"))
     lines.append("sched: normal = Linux's fair scheduler; fifo = the daemon and its workers under SCHED_FIFO "
                  "([host] realtime_priority = 1)")
     return "\n".join(lines)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import struct
+import subprocess
+import sys
 
 import pytest
 
@@ -50,9 +52,6 @@ print(subprocess.run([sys.executable, "-c", "import os; print(os.sched_getschedu
 def test_realtime_priority_is_this_process_alone_and_nothing_it_starts():
     """In a process of its own (the kernel's real answer): SCHED_FIFO with SCHED_RESET_ON_FORK where
     this user may, a child it starts back under the normal policy; else a clear line, nothing changed."""
-    import subprocess
-    import sys
-
     out = subprocess.run([sys.executable, "-c", REALTIME_PROBE, "3"], capture_output=True, text=True, check=True)
     line, policy, child = out.stdout.splitlines()
     if "SCHED_FIFO" in line:
