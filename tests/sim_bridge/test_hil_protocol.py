@@ -17,6 +17,7 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from groundstation import rxtime  # noqa: E402
 from sim_bridge.dynamics import GRAVITY_M_S2, hover_signal  # noqa: E402
 from sim_bridge.hil import HIL_SENSOR_BARO, HIL_SENSOR_MAG, HilSimulator  # noqa: E402
 from sim_bridge.mocap import MOCAP_HEADER  # noqa: E402
@@ -239,8 +240,15 @@ async def test_the_mocap_stream_and_the_truth_log_are_on_the_clock_px4_steps(iri
     hover = hover_signal(config.vehicle)
     frames = []
     loop = asyncio.get_running_loop()
-    loop.add_reader(mocap_socket.fileno(),
-                    lambda: frames.append((time.monotonic(), time.time(), mocap_socket.recv(256))))
+    stamped = rxtime.enable(mocap_socket)
+
+    def receive() -> None:  # arrival: the kernel's receive time, not when this busy loop read it
+        data, ancillary, _, _ = mocap_socket.recvmsg(256, rxtime.ANCILLARY_BYTES)
+        now_mono, now_unix = time.monotonic(), time.time()
+        arrival_unix = rxtime.arrival_unix_s(ancillary, now_unix)
+        frames.append((now_mono - (now_unix - arrival_unix), arrival_unix, data))
+
+    loop.add_reader(mocap_socket.fileno(), receive)
     px4_status = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         _, sensor = await px4.next()
@@ -271,10 +279,12 @@ async def test_the_mocap_stream_and_the_truth_log_are_on_the_clock_px4_steps(iri
         row = np.argmin(np.abs(rows["t_sim_s"] - capture_sim_s))
         if abs(rows["t_sim_s"][row] - capture_sim_s) < 1e-6:  # a truth row at the same instant: the same pose
             assert z == pytest.approx(rows["z_m"][row], abs=0.003)
-    # sent at capture + latency on the wall clock, though the physics steps up to 4 ms ahead of it
-    # (this test's event loop, shared by the fake PX4, wakes within a millisecond or two of that)
+    # sent at capture + latency on the wall clock, though the physics steps up to 4 ms ahead of it:
+    # never early, and late only by this process's timer delay, its event loop shared with the fake
+    # PX4 (1-2 ms; 2.5 ms in the median beside the suite's fleet flights, CI run of 50ac875)
+    assert stamped
     assert min(delays_s) > config.mocap.latency_s - 0.0005
-    assert np.median(delays_s) < config.mocap.latency_s + 0.002
+    assert np.median(delays_s) < config.mocap.latency_s + 0.004  # < 2 x latency: a doubled one fails
 
 
 async def test_the_hand_port_pushes_on_the_simulated_clock(iris) -> None:
