@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from groundstation import rxtime
 from sim_bridge.mocap import MocapModel, pack_mocap_datagram
 from sim_bridge.params import SimConfig
 from sim_bridge.vehicle import SimVehicle
@@ -77,22 +78,24 @@ def test_pack_refuses_non_finite_values(config: SimConfig) -> None:
 
 
 class Receiver(threading.Thread):
-    """Blocking receive in a thread, so arrival times are exact while the loop runs the vehicle."""
+    """Blocking receive in a thread while the loop runs the vehicle; arrival is the kernel's receive
+    time (UNIX s), not when this thread got the GIL back."""
 
     def __init__(self, sock: socket.socket) -> None:
         super().__init__(daemon=True)
         self.sock = sock
         self.sock.settimeout(0.1)
+        self.stamped = rxtime.enable(sock)
         self.packets: list[tuple[float, bytes]] = []
         self.running = True
 
     def run(self) -> None:
         while self.running:
             try:
-                data = self.sock.recv(2048)
+                data, ancillary, _, _ = self.sock.recvmsg(2048, rxtime.ANCILLARY_BYTES)
             except TimeoutError:
                 continue
-            self.packets.append((time.time(), data))
+            self.packets.append((rxtime.arrival_unix_s(ancillary, time.time()), data))
 
 
 async def test_live_stream_rate_latency_and_noise(vehicle: SimVehicle, mocap_socket: socket.socket) -> None:
@@ -109,8 +112,11 @@ async def test_live_stream_rate_latency_and_noise(vehicle: SimVehicle, mocap_soc
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     latencies_s = np.array([arrival_s - f["t_capture_unix_s"] for arrival_s, f in frames])
     latency_s = vehicle.config.mocap.latency_s
-    assert np.median(latencies_s) == pytest.approx(latency_s, abs=0.002)
-    assert latencies_s.min() > latency_s - 0.0005  # never before the latency has passed
+    # never before the latency has passed; late by the sending loop's timer delay, 1-2 ms in the
+    # median, 2 ms beside the suite's fleet flights (CI at 50ac875): < 2 x latency, so a doubled one fails
+    assert receiver.stamped
+    assert latencies_s.min() > latency_s - 0.0005
+    assert np.median(latencies_s) < latency_s + 0.004
     # On the ground at the origin, level: the spread is the noise alone.
     positions = np.array([f["position_ned_m"] for _, f in frames])
     assert np.std(positions, axis=0) == pytest.approx([vehicle.config.mocap.position_noise_m] * 3, rel=0.25)
