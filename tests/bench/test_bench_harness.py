@@ -90,6 +90,9 @@ def test_quick_json_keeps_its_keys_and_adds_the_cpu_per_vehicle_tick(tmp_path, m
     monkeypatch.setattr(ukf, "run", lambda steps: real(60))
     monkeypatch.setattr(tick_latency, "run", lambda w: [flown(1, r, w) for r in tick_latency.RATES_HZ])
     monkeypatch.setattr(scale_mod, "run", lambda w, sizes: [flown(n, 100.0, w) for n in sizes])
+    # the SCHED_FIFO fleets too: flown for real they took 30 s of the suite and starved the tests beside them
+    monkeypatch.setattr(scale_mod, "run_realtime", lambda w, sizes: [dict(flown(n, 100.0, w), sched="fifo", tick_p99_ms=9.0)
+                                                                     for n in sizes])
     monkeypatch.setattr(tui_attached, "run", lambda w, c: {"failed": "stubbed"})
     monkeypatch.setattr(tui_attached, "table", lambda r: "")
     monkeypatch.setattr(tui_attached, "p99_ratio", lambda r: None)
@@ -100,6 +103,7 @@ def test_quick_json_keeps_its_keys_and_adds_the_cpu_per_vehicle_tick(tmp_path, m
                 "tick_p99_ms_200hz_polling", "cpu_ms_per_vehicle_tick_polling"):
         assert key in data, key
     assert data["cpu_ms_per_vehicle_tick"] == 0.2 and data["max_vehicles_100hz"] == 32
+    assert data["max_vehicles_100hz_realtime"] == 0  # its fleets flew, and none held p99 < 5 ms
     assert data["cpu_ms_per_vehicle_tick_polling"] is None  # the stubbed run flew no polling flight
 
 
