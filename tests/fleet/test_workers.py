@@ -144,11 +144,19 @@ def test_each_process_of_a_fleet_runs_under_the_realtime_priority_asked(tmp_path
     would hold the CPUs ahead of the tests that run beside this one."""
     base = free_udp_ports(3)
     err = tmp_path / "daemon.err"
-    daemon = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", "2", "--workers", "2",
-         "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{base + 2}",
-         "--set", f"log.dir='{tmp_path}'", "--set", "host.realtime_priority=1"],
-        stdout=subprocess.DEVNULL, stderr=open(err, "w"), text=True, cwd=REPO)
+    # on one CPU, which the daemon and its workers inherit: even idle, their start-up (the fleet
+    # built, its logs opened) runs ahead of everything else, and on every CPU it stalled the tests
+    # beside this one for 0.2-0.5 s (a simulator's mocap stream, seen in CI)
+    allowed = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {max(allowed)})
+    try:
+        daemon = subprocess.Popen(
+            [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", "2", "--workers", "2",
+             "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{base + 2}",
+             "--set", f"log.dir='{tmp_path}'", "--set", "host.realtime_priority=1"],
+            stdout=subprocess.DEVNULL, stderr=open(err, "w"), text=True, cwd=REPO)
+    finally:
+        os.sched_setaffinity(0, allowed)
     try:
         deadline = time.monotonic() + 30.0
         lines: list[str] = []
@@ -164,6 +172,7 @@ def test_each_process_of_a_fleet_runs_under_the_realtime_priority_asked(tmp_path
         assert held or all("refused" in line for line in lines), lines
         policies = [os.sched_getscheduler(pid) for pid in (daemon.pid, *pids.values())]
         assert policies == [os.SCHED_FIFO | os.SCHED_RESET_ON_FORK if held else os.SCHED_OTHER] * 3
+        assert all(os.sched_getaffinity(pid) == {max(allowed)} for pid in (daemon.pid, *pids.values()))
     finally:
         daemon.send_signal(signal.SIGINT)
         daemon.wait(30)
