@@ -2,7 +2,9 @@
 vehicle, or every vehicle of `[[vehicles]]` (`--vehicles N`) at once.
 
 SIGINT / SIGTERM land first and then exit 0; a second SIGINT kills (forced disarm), and so does
-SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resume).
+SIGUSR2 at any time; SIGUSR1 is the operator's go-ahead after a link loss (resume). Once the flight
+is over (landed, killed, its duration ended) SIGINT and SIGTERM are ignored while the daemon closes
+its logs and sockets and exits: nothing is left for them to do.
 With `json_status` it prints one status object per line, once a second, and a last one after
 landing (so the last line says how it ended: disarmed). Neither the status lines
 (stdout) nor the event lines (stderr) can block the control loop (`lines.LineWriter`).
@@ -84,6 +86,21 @@ async def run(cfg: Config, opts: DaemonOptions) -> int:
         err.close()
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def closing(loop: asyncio.AbstractEventLoop) -> None:
+    """The flight is over: the loop's signal handlers go, and SIGINT / SIGTERM are ignored from now
+    on (a caller that goes on after run(), as the demo does, restores its own). Before, one that
+    came while the logs, sockets and threads were closing (a second Ctrl-C after a kill; a
+    supervisor passing one on to a worker that had just landed) ended the process by the signal,
+    and a fleet's supervisor reported a worker "died (killed by SIGINT)"."""
+    for sig in (*STOP_SIGNALS, signal.SIGUSR1, signal.SIGUSR2):
+        loop.remove_signal_handler(sig)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
 async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
     stem = opts.log_stem or FlightLog.default_stem()
     server: ControlServer | None = None
@@ -118,7 +135,8 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
     def on_signal(signame: str) -> None:
         signals["count"] += 1
         if signals["count"] == 1:
-            say(0, f"{signame}: landing (press Ctrl-C again to KILL)")
+            if opts.worker_of == 0:  # a worker's comes from its supervisor, which has said so
+                say(0, f"{signame}: landing (press Ctrl-C again to KILL)")
             end(signame)
         else:
             asyncio.ensure_future(fleet.kill())
@@ -155,8 +173,7 @@ async def _fly(cfg: Config, opts: DaemonOptions, out: LineWriter, say) -> int:
         status_task.cancel()
         # the state it ends in (disarmed, landed): the last periodic line may be a second older, before the disarm
         _print_status(fleet, opts.json_status, out)
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
-            loop.remove_signal_handler(sig)
+        closing(loop)
         await server.close(ending[0])
         await fleet.close()
     for path in fleet.log_paths:

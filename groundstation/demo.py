@@ -219,7 +219,12 @@ async def _headless(cfg: Config, dopts: daemon.DaemonOptions, commands: list[lis
             if len(sims) == 1:
                 cfg = told_what_it_weighs(cfg.replace("link", url=f"udpin:127.0.0.1:{_mavlink_port(ready, 0)}")
                                           if px4 else cfg, ready)
-        return await daemon.run(cfg, dopts), cfg
+        stop_handlers = {sig: signal.getsignal(sig) for sig in daemon.STOP_SIGNALS}
+        try:
+            return await daemon.run(cfg, dopts), cfg
+        finally:  # the daemon ignores them once its flight is over; this process goes on (the report)
+            for sig, handler in stop_handlers.items():
+                signal.signal(sig, handler)
     finally:
         await asyncio.sleep(TRUTH_AFTER_LANDING_S)
         for sim in sims:

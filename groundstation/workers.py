@@ -39,7 +39,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from groundstation import rxtime
+from groundstation import daemon, rxtime
 from groundstation.config import Config
 from groundstation.control_socket import ControlServer, classify, default_path
 from groundstation.flightlog import FlightLog
@@ -365,8 +365,7 @@ async def _watch(cfg, opts, stem, workers, relay, say) -> int:
     finally:
         for task in connect:
             task.cancel()
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
-            loop.remove_signal_handler(sig)
+        daemon.closing(loop)
         if started:
             await server.close("every worker ended")
     return code
@@ -401,8 +400,6 @@ def _land_if_orphaned() -> None:
 
 def main() -> int:
     """A worker: the daemon for the shard of the fleet pickled on stdin (its config, its options)."""
-    from groundstation import daemon
-
     cfg, opts = pickle.load(sys.stdin.buffer)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     return asyncio.run(daemon.run(cfg, opts))

@@ -30,17 +30,17 @@ def procs(tmp_path):
     p.close()
 
 
-def _fly(procs, tmp_path, *extra):
-    base = free_udp_ports(N + 1)
-    procs.mocap_port = base + N
+def _fly(procs, tmp_path, *extra, n: int = N):
+    base = free_udp_ports(n + 1)
+    procs.mocap_port = base + n
     sim = subprocess.Popen(
         [sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{base}",
-         "--mocap", f"127.0.0.1:{procs.mocap_port}", "--truth-log", str(procs.truth), "--count", str(N)],
+         "--mocap", f"127.0.0.1:{procs.mocap_port}", "--truth-log", str(procs.truth), "--count", str(n)],
         stdout=subprocess.PIPE, text=True, cwd=REPO)
     procs.children.append(sim)
     assert sim.stdout.readline().startswith("sim-vehicle ready")
     daemon = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(N), "--workers", "2", "--json",
+        [sys.executable, "-m", "groundstation.cli", "daemon", "--vehicles", str(n), "--workers", "2", "--json",
          "--set", f"link.url=udpin:127.0.0.1:{base}", "--mocap", f"sim:127.0.0.1:{procs.mocap_port}",
          "--set", f"log.dir='{tmp_path}'", "--control", str(tmp_path / "gs.sock"), *WEIGHED, *extra],
         stdout=subprocess.PIPE, stderr=open(tmp_path / "daemon.err", "w"), text=True, cwd=REPO)
@@ -49,7 +49,7 @@ def _fly(procs, tmp_path, *extra):
 
     def all_hovering(status: dict) -> bool:
         seen[status["sysid"]] = status
-        return len(seen) == N and all(s["mode"] == "position" for s in seen.values())
+        return len(seen) == n and all(s["mode"] == "position" for s in seen.values())
 
     wait_status(daemon, all_hovering, 60.0)
     return daemon, seen
@@ -135,6 +135,22 @@ def test_two_workers_fly_the_fleet_as_one_daemon_and_a_killed_one_leaves_the_oth
         log = flightlog.read(next(tmp_path.glob(f"flight-*-v{k}.csv")))
         t = np.array(log["t_s"])
         assert t[-1] > killed_at + 8.0 and log["mode"][-1] == "landed"
+
+
+def test_a_sigint_while_a_killed_fleet_closes_is_ignored_and_it_exits_0(procs, tmp_path):
+    """SIGUSR2 kills every vehicle (forced disarm): the flight is over. A SIGINT half a second later
+    finds the workers closing their logs and sockets, and is ignored there and by the supervisor;
+    it used to end each worker by the signal (the supervisor: "died (killed by SIGINT)", exit -2)."""
+    daemon, _ = _fly(procs, tmp_path, n=2)
+    daemon.send_signal(signal.SIGUSR2)
+    time.sleep(0.5)
+    daemon.send_signal(signal.SIGINT)
+    daemon.communicate(timeout=60)
+    err = (tmp_path / "daemon.err").read_text()
+    assert daemon.returncode == 0, err[-3000:]
+    assert "died" not in err and err.count("KILL: forced disarm") == 2
+    for k in (1, 2):
+        assert flightlog.read(next(tmp_path.glob(f"flight-*-v{k}.csv")))["mode"][-1] == "landed"
 
 
 def test_each_process_of_a_fleet_runs_under_the_realtime_priority_asked(tmp_path):
