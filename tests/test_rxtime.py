@@ -1,5 +1,6 @@
 """Kernel receive times: a datagram read 20 ms after it arrived still says when it arrived."""
 
+import select
 import socket
 import struct
 import time
@@ -14,15 +15,20 @@ def test_a_datagram_read_late_carries_the_time_it_arrived():
             assert not rxtime.enable(rx)
             return
         assert rxtime.enable(rx)
+        poller = select.poll()
+        poller.register(rx, select.POLLIN)
         before_ns = time.time_ns()
         tx.sendto(b"x", rx.getsockname())
-        after_ns = time.time_ns()
+        # queued: usually within sendto, but on a loaded machine the kernel may deliver loopback
+        # traffic later (20 ms seen in the suite); the stamp is taken when it is queued
+        assert poller.poll(1000)
+        queued_ns = time.time_ns()
         time.sleep(0.02)
         read_ns = time.time_ns()
         data, ancillary, _, _ = rx.recvmsg(64, rxtime.ANCILLARY_BYTES)
         stamp = rxtime.stamp_ns(ancillary)
     assert data == b"x" and stamp is not None
-    assert before_ns - 1_000_000 <= stamp <= after_ns + 1_000_000  # on loopback it is queued by sendto
+    assert before_ns - 1_000_000 <= stamp <= queued_ns + 1_000_000
     assert read_ns - stamp > 15_000_000
 
 
